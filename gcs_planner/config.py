@@ -1,0 +1,618 @@
+"""Mission config: YAML -> validated :class:`~gcs_planner.model.Scenario`.
+
+The only module that reads YAML.  Every problem is reported as
+``FILE: key.path: problem (line N)``, all of them at once, through
+:class:`~gcs_planner.errors.ConfigError`; the CLI prints them and exits 2.
+
+The key names are a contract (see README, "Config format"): add keys, never
+rename them.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConfigModel",
+    "load_scenario",
+    "scenario_from_mapping",
+]
+
+import difflib
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator, model_validator
+
+from .errors import ConfigError, ConfigProblem, InputError
+from .geo import geodetic_to_enu, heading_deg_to_course_rad
+from .model import (
+    Airframe,
+    Area,
+    Building,
+    Camera,
+    GroupingSettings,
+    Origin,
+    PlannerSettings,
+    Scenario,
+    Tracks,
+    VehicleState,
+)
+from .planning.city import buildings_containing, footprint_problem, random_buildings, sample_free_ground
+
+# --------------------------------------------------------------------------- schema
+
+Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+PositiveReal = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
+NonNegReal = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+Int = Annotated[int, Field(strict=True)]
+Point2 = tuple[Real, Real]
+Range2 = tuple[Real, Real]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class OriginModel(_Section):
+    lat_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-90, le=90)]
+    lon_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-180, le=180)]
+    alt_m: Real = 0.0
+
+
+class AreaModel(_Section):
+    x_m: Range2
+    y_m: Range2
+
+    @field_validator("x_m", "y_m")
+    @classmethod
+    def _positive_extent(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[1] <= v[0]:
+            raise ValueError(f"[{v[0]:g}, {v[1]:g}] has no positive extent (the second value must exceed the first)")
+        return v
+
+
+class BuildingModel(_Section):
+    footprint_m: list[Point2]
+    height_m: PositiveReal
+
+    @field_validator("footprint_m")
+    @classmethod
+    def _simple_polygon(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        problem = footprint_problem(v)
+        if problem:
+            raise ValueError(f"footprint {problem}")
+        return v
+
+
+class RandomCityModel(_Section):
+    count: Annotated[int, Field(strict=True, ge=0, le=10_000)]
+    height_m: Range2 = (5.0, 50.0)
+    size_m: Range2 = (10.0, 60.0)
+    street_m: NonNegReal = 8.0
+    seed: Int = 0
+
+    @field_validator("height_m", "size_m")
+    @classmethod
+    def _ordered_positive(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] <= 0 or v[1] < v[0]:
+            raise ValueError(f"[{v[0]:g}, {v[1]:g}] must be positive and ascending")
+        return v
+
+
+class CityModel(_Section):
+    buildings: list[BuildingModel] = []
+    geojson: str | None = None
+    mesh: str | None = None
+    random: RandomCityModel | None = None
+
+
+class AirframeModel(_Section):
+    speed_min_m_s: PositiveReal
+    speed_max_m_s: PositiveReal
+    turn_radius_min_m: PositiveReal
+    altitude_m: PositiveReal
+
+
+class CameraModel(_Section):
+    fov_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)]
+    range_max_m: PositiveReal
+
+
+class VehicleModel(_Section):
+    id: Int
+    sysid: Annotated[int, Field(strict=True, ge=1, le=255)]
+    position_m: Point2
+    heading_deg: Real = 0.0
+    speed_m_s: PositiveReal
+    alt_m: PositiveReal | None = None
+
+
+class TargetModel(_Section):
+    id: Int
+    position_m: Point2
+    velocity_m_s: Point2 = (0.0, 0.0)
+
+
+class RandomTargetsModel(_Section):
+    count: Annotated[int, Field(strict=True, ge=0, le=1_000_000)]
+    seed: Int = 0
+    speed_max_m_s: NonNegReal = 20.0
+    margin_m: NonNegReal = 0.0
+
+
+_GROUPING_DEFAULTS = GroupingSettings()
+
+
+class GroupingModel(_Section):
+    refine: StrictBool = True
+    tolerance: PositiveReal = _GROUPING_DEFAULTS.tolerance
+    refined_tolerance: PositiveReal = _GROUPING_DEFAULTS.refined_tolerance
+    max_iterations: Annotated[int, Field(strict=True, ge=1)] = _GROUPING_DEFAULTS.max_iterations
+    dense_max: Annotated[int, Field(strict=True, ge=0)] = _GROUPING_DEFAULTS.dense_max
+
+
+class PlannerModel(_Section):
+    groups: Annotated[int, Field(strict=True, ge=1)]
+    regroup_period_s: PositiveReal = 60.0
+    seed: Int = 0
+    grouping: GroupingModel = GroupingModel()
+
+
+class ConfigModel(_Section):
+    """The whole config file, as validated by pydantic (schema only)."""
+
+    name: str = "unnamed"
+    origin: OriginModel
+    area: AreaModel
+    city: CityModel = CityModel()
+    airframe: AirframeModel
+    camera: CameraModel
+    vehicles: list[VehicleModel] = []
+    targets: list[TargetModel] = []
+    targets_random: RandomTargetsModel | None = None
+    planner: PlannerModel
+
+    @model_validator(mode="after")
+    def _envelope(self) -> ConfigModel:
+        a = self.airframe
+        if a.speed_max_m_s < a.speed_min_m_s:
+            raise _CrossFieldError(
+                "airframe.speed_max_m_s",
+                f"{a.speed_max_m_s:g} is below airframe.speed_min_m_s ({a.speed_min_m_s:g})",
+            )
+        return self
+
+
+class _CrossFieldError(ValueError):
+    def __init__(self, path: str, message: str):
+        super().__init__(message)
+        self.path = path
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, validate and build the scenario of a config file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The YAML file; relative paths inside it (``city.geojson``, ``city.mesh``)
+        are resolved against its folder.
+
+    Returns
+    -------
+    Scenario
+        Targets inside buildings are dropped, with a warning in ``Scenario.warnings``.
+
+    Raises
+    ------
+    ConfigError
+        Every problem, one per line, as ``FILE: key.path: problem``.
+    """
+    source = str(path)
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(source, [ConfigProblem(path="", message="no such file")]) from None
+    except IsADirectoryError:
+        raise ConfigError(source, [ConfigProblem(path="", message="is a directory, not a config file")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(source, [ConfigProblem(path="", message=f"cannot be read: {exc}")]) from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark is not None else None
+        what = exc.problem or "invalid YAML"
+        raise ConfigError(source, [ConfigProblem(path="", message=f"YAML syntax error: {what}", line=line)]) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(source, [ConfigProblem(path="", message=f"YAML error: {exc}")]) from None
+    lines = _key_lines(node)
+    return scenario_from_mapping(data, source=source, base_dir=p.parent, lines=lines)
+
+
+def scenario_from_mapping(
+    data: Any,
+    *,
+    source: str = "<config>",
+    base_dir: Path | None = None,
+    lines: Mapping[tuple[str | int, ...], int] | None = None,
+) -> Scenario:
+    """Validate an already-parsed config document and build its scenario.
+
+    Parameters
+    ----------
+    data : Any
+        What the YAML document parsed to (a mapping for a valid config).
+    source : str
+        Name used in messages.
+    base_dir : Path, optional
+        Folder that relative file paths in the config are resolved against.
+    lines : mapping of key path to line number, optional
+
+    Raises
+    ------
+    ConfigError
+    """
+    lines = lines or {}
+    if not isinstance(data, Mapping):
+        kind = "empty" if data is None else f"a {type(data).__name__}"
+        raise ConfigError(source, [ConfigProblem(path="", message=f"must be a mapping of keys (got {kind})")])
+    try:
+        cfg = ConfigModel.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(source, _problems_from_pydantic(exc, data, lines)) from None
+    problems: list[ConfigProblem] = []
+    warnings: list[str] = []
+    _check_consistency(cfg, problems, lines)
+    if problems:
+        raise ConfigError(source, problems)
+    scenario = _build(cfg, base_dir or Path("."), problems, warnings, lines)
+    if problems:
+        raise ConfigError(source, problems)
+    assert scenario is not None
+    return scenario
+
+
+def _key_lines(node: yaml.Node | None) -> dict[tuple[str | int, ...], int]:
+    """Map every key path in a composed YAML document to its 1-based line."""
+    out: dict[tuple[str | int, ...], int] = {}
+
+    def walk(n: yaml.Node, path: tuple[str | int, ...]) -> None:
+        out.setdefault(path, n.start_mark.line + 1)
+        if isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                key = k.value if isinstance(k, yaml.ScalarNode) else str(k.value)
+                out[(*path, key)] = k.start_mark.line + 1
+                walk(v, (*path, key))
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                walk(v, (*path, i))
+
+    if node is not None:
+        walk(node, ())
+    return out
+
+
+def _fmt_path(loc: tuple[str | int, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _line_of(lines: Mapping[tuple[str | int, ...], int], loc: tuple[str | int, ...]) -> int | None:
+    for cut in range(len(loc), -1, -1):
+        if loc[:cut] in lines:
+            return lines[loc[:cut]]
+    return None
+
+
+def _model_at(loc: tuple[str | int, ...]) -> type[BaseModel] | None:
+    """The pydantic model class that owns the mapping at ``loc``."""
+    model: Any = ConfigModel
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part) if isinstance(model, type) and issubclass(model, BaseModel) else None
+        if field is None:
+            return None
+        model = _inner_model(field.annotation)
+    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+
+
+def _inner_model(annotation: Any) -> Any:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _inner_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    text = json.dumps(value, default=str) if not isinstance(value, str) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_TYPE_WORDS = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "a whole number",
+    "int_parsing": "a whole number",
+    "int_from_float": "a whole number",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "list_type": "a list",
+    "tuple_type": "a list",
+    "dict_type": "a mapping of keys",
+    "model_type": "a mapping of keys",
+    "model_attributes_type": "a mapping of keys",
+}
+
+
+def _problems_from_pydantic(
+    exc: ValidationError, data: Any, lines: Mapping[tuple[str | int, ...], int]
+) -> list[ConfigProblem]:
+    problems: list[ConfigProblem] = []
+    seen: set[tuple[str, str]] = set()
+    for err in exc.errors(include_url=False):
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("function-", "union["))))
+        etype = err["type"]
+        value = err.get("input")
+        ctx = err.get("ctx") or {}
+        if etype == "extra_forbidden":
+            owner = _model_at(loc[:-1])
+            known = sorted(owner.model_fields) if owner else []
+            hint = difflib.get_close_matches(str(loc[-1]), known, n=1)
+            msg = "unknown key" + (f" (did you mean {hint[0]}?)" if hint else f" (known keys: {', '.join(known)})")
+        elif etype == "missing":
+            msg = "is required but missing"
+        elif etype == "finite_number":
+            msg = f"must be a finite number, got {_describe(value)}"
+        elif etype in _TYPE_WORDS:
+            msg = f"must be {_TYPE_WORDS[etype]}, got {_describe(value)}"
+        elif etype in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+            words = {
+                "greater_than": f"above {ctx.get('gt')}",
+                "greater_than_equal": f"at least {ctx.get('ge')}",
+                "less_than": f"below {ctx.get('lt')}",
+                "less_than_equal": f"at most {ctx.get('le')}",
+            }
+            msg = f"{_describe(value)} must be {words[etype]}"
+        elif etype in ("too_short", "too_long"):
+            n = len(value) if hasattr(value, "__len__") else "?"
+            want = ctx.get("min_length") if etype == "too_short" else ctx.get("max_length")
+            msg = f"has {n} items, expected {'at least' if etype == 'too_short' else 'at most'} {want}"
+        elif etype == "value_error":
+            cause = ctx.get("error")
+            if isinstance(cause, _CrossFieldError):
+                loc = tuple(cause.path.split("."))
+                msg = str(cause)
+            else:
+                msg = str(cause) if cause is not None else err["msg"]
+        else:
+            msg = err["msg"][0].lower() + err["msg"][1:]
+        key = (_fmt_path(loc), msg)
+        if key in seen:
+            continue
+        seen.add(key)
+        problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=_line_of(lines, loc)))
+    return problems
+
+
+def _check_consistency(
+    cfg: ConfigModel, problems: list[ConfigProblem], lines: Mapping[tuple[str | int, ...], int]
+) -> None:
+    def add(loc: tuple[str | int, ...], msg: str) -> None:
+        problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=_line_of(lines, loc)))
+
+    a = cfg.airframe
+    for label, items, attr in (("vehicles", cfg.vehicles, "id"), ("vehicles", cfg.vehicles, "sysid"), ("targets", cfg.targets, "id")):
+        first: dict[int, int] = {}
+        for i, item in enumerate(items):
+            value = getattr(item, attr)
+            if value in first:
+                add((label, i, attr), f"duplicate {attr} {value} (also {label}[{first[value]}].{attr})")
+            else:
+                first[value] = i
+    for i, v in enumerate(cfg.vehicles):
+        if v.speed_m_s > a.speed_max_m_s:
+            add(("vehicles", i, "speed_m_s"), f"{v.speed_m_s:g} is above airframe.speed_max_m_s ({a.speed_max_m_s:g})")
+        elif v.speed_m_s < a.speed_min_m_s:
+            add(("vehicles", i, "speed_m_s"), f"{v.speed_m_s:g} is below airframe.speed_min_m_s ({a.speed_min_m_s:g})")
+
+
+def _build(
+    cfg: ConfigModel,
+    base_dir: Path,
+    problems: list[ConfigProblem],
+    warnings: list[str],
+    lines: Mapping[tuple[str | int, ...], int],
+) -> Scenario | None:
+    def add(loc: tuple[str | int, ...], msg: str) -> None:
+        problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=_line_of(lines, loc)))
+
+    origin = Origin(lat_deg=cfg.origin.lat_deg, lon_deg=cfg.origin.lon_deg, alt_m=cfg.origin.alt_m)
+    area = Area(x_min_m=cfg.area.x_m[0], x_max_m=cfg.area.x_m[1], y_min_m=cfg.area.y_m[0], y_max_m=cfg.area.y_m[1])
+    buildings: list[Building] = [
+        Building(footprint_m=np.array(b.footprint_m), height_m=b.height_m, name=f"city.buildings[{i}]")
+        for i, b in enumerate(cfg.city.buildings)
+    ]
+    if cfg.city.geojson:
+        buildings.extend(_geojson_buildings(base_dir / cfg.city.geojson, origin, add, warnings.append))
+    if cfg.city.mesh:
+        mesh_path = base_dir / cfg.city.mesh
+        if not mesh_path.is_file():
+            add(("city", "mesh"), f"no such file: {mesh_path}")
+    if cfg.city.random is not None and cfg.city.random.count:
+        r = cfg.city.random
+        try:
+            buildings.extend(
+                random_buildings(
+                    area,
+                    count=r.count,
+                    height_m=r.height_m,
+                    size_m=r.size_m,
+                    street_m=r.street_m,
+                    rng=np.random.default_rng(r.seed),
+                )
+            )
+        except InputError as exc:
+            add(("city", "random", "count"), str(exc))
+    if problems:
+        return None
+
+    alt = cfg.airframe.altitude_m
+    tall = [b.name for b in buildings if b.height_m >= alt]
+    if tall:
+        shown = ", ".join(tall[:5]) + (f" and {len(tall) - 5} more" if len(tall) > 5 else "")
+        warnings.append(f"{len(tall)} building(s) reach the flight altitude of {alt:g} m: {shown}")
+
+    airframe = Airframe(
+        speed_min_m_s=cfg.airframe.speed_min_m_s,
+        speed_max_m_s=cfg.airframe.speed_max_m_s,
+        turn_radius_min_m=cfg.airframe.turn_radius_min_m,
+        altitude_m=alt,
+    )
+    vehicles = tuple(
+        VehicleState(
+            id=v.id,
+            sysid=v.sysid,
+            position_m=(v.position_m[0], v.position_m[1]),
+            course_rad=float(heading_deg_to_course_rad(v.heading_deg)),
+            speed_m_s=v.speed_m_s,
+            alt_m=v.alt_m if v.alt_m is not None else alt,
+        )
+        for v in cfg.vehicles
+    )
+    targets = _targets(cfg, area, buildings, warnings)
+    g = cfg.planner.grouping
+    planner = PlannerSettings(
+        groups=cfg.planner.groups,
+        regroup_period_s=cfg.planner.regroup_period_s,
+        seed=cfg.planner.seed,
+        grouping=GroupingSettings(
+            refine=g.refine,
+            tolerance=g.tolerance,
+            refined_tolerance=g.refined_tolerance,
+            max_iterations=g.max_iterations,
+            dense_max=g.dense_max,
+        ),
+    )
+    return Scenario(
+        name=cfg.name,
+        origin=origin,
+        area=area,
+        buildings=tuple(buildings),
+        airframe=airframe,
+        camera=Camera(fov_deg=cfg.camera.fov_deg, range_max_m=cfg.camera.range_max_m),
+        vehicles=vehicles,
+        targets=targets,
+        planner=planner,
+        warnings=tuple(warnings),
+    )
+
+
+def _targets(cfg: ConfigModel, area: Area, buildings: list[Building], warnings: list[str]) -> Tracks:
+    ids = [t.id for t in cfg.targets]
+    pos = [t.position_m for t in cfg.targets]
+    vel = [t.velocity_m_s for t in cfg.targets]
+    tracks = Tracks(ids=np.array(ids, dtype=np.int64), positions_m=np.array(pos).reshape(-1, 2), velocities_m_s=np.array(vel).reshape(-1, 2))
+    inside = buildings_containing(buildings, tracks.positions_m)
+    bad = inside >= 0
+    if bad.any():
+        shown = ", ".join(f"{int(t)} ({buildings[int(b)].name})" for t, b in zip(tracks.ids[bad][:5], inside[bad][:5], strict=True))
+        more = f" and {int(bad.sum()) - 5} more" if bad.sum() > 5 else ""
+        warnings.append(f"dropped {int(bad.sum())} target(s) inside buildings: {shown}{more}")
+        tracks = tracks.subset(~bad)
+    r = cfg.targets_random
+    if r is None or r.count == 0:
+        return tracks
+    rng = np.random.default_rng(r.seed)
+    p = sample_free_ground(buildings, area.grown(r.margin_m), r.count, rng=rng)
+    speed = rng.uniform(0.0, r.speed_max_m_s, r.count)
+    heading = rng.uniform(-np.pi, np.pi, r.count)
+    v = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=1)
+    start = int(tracks.ids.max()) + 1 if len(tracks) else 1
+    return Tracks(
+        ids=np.concatenate([tracks.ids, np.arange(start, start + r.count)]),
+        positions_m=np.vstack([tracks.positions_m, p]),
+        velocities_m_s=np.vstack([tracks.velocities_m_s, v]),
+    )
+
+
+def _geojson_buildings(path: Path, origin: Origin, add: Any, warn: Any) -> list[Building]:
+    """Buildings of a GeoJSON FeatureCollection (lon/lat through the origin).
+
+    Features that are not polygons (points of interest, roads) are skipped with
+    a warning; a polygon with an unusable height or geometry is an error.
+    """
+    loc: tuple[str | int, ...] = ("city", "geojson")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        add(loc, f"no such file: {path}")
+        return []
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        add(loc, f"{path}: not readable GeoJSON ({exc})")
+        return []
+    features = doc.get("features") if isinstance(doc, dict) else None
+    if not isinstance(features, list):
+        add(loc, f"{path}: expected a FeatureCollection with a 'features' list")
+        return []
+    out: list[Building] = []
+    skipped: list[str] = []
+    not_polygons = 0
+    for i, feat in enumerate(features):
+        where = f"features[{i}]"
+        geom = feat.get("geometry") if isinstance(feat, dict) else None
+        props = (feat.get("properties") or {}) if isinstance(feat, dict) else {}
+        height = props.get("height") if isinstance(props, dict) else None
+        if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "MultiPolygon"):
+            not_polygons += 1
+            continue
+        if isinstance(height, bool) or not isinstance(height, (int, float)) or not math.isfinite(height) or height <= 0:
+            skipped.append(f"{where}: properties.height must be a positive number, got {_describe(height)}")
+            continue
+        polys = [geom.get("coordinates")] if geom["type"] == "Polygon" else (geom.get("coordinates") or [])
+        for j, poly in enumerate(polys):
+            try:
+                ring = np.asarray(poly[0], dtype=float)[:, :2]
+                if not np.isfinite(ring).all():
+                    raise ValueError("non-finite coordinates")
+                e, n, _ = geodetic_to_enu(
+                    ring[:, 1], ring[:, 0], np.zeros(len(ring)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m
+                )
+            except (TypeError, ValueError, IndexError) as exc:
+                skipped.append(f"{where}: unusable coordinates ({exc})")
+                continue
+            fp = np.stack([e, n], axis=1)
+            if len(fp) > 1 and np.allclose(fp[0], fp[-1]):
+                fp = fp[:-1]
+            problem = footprint_problem(fp)
+            if problem:
+                skipped.append(f"{where}: footprint {problem}")
+                continue
+            out.append(Building(footprint_m=fp, height_m=float(height), name=f"geojson {where}" + (f"[{j}]" if len(polys) > 1 else "")))
+    if not_polygons:
+        warn(f"{path}: skipped {not_polygons} feature(s) that are not a Polygon or MultiPolygon")
+    if skipped:
+        add(loc, f"{path}: " + "; ".join(skipped[:5]) + (f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""))
+    elif not out:
+        add(loc, f"{path}: no usable Polygon or MultiPolygon feature")
+    return out

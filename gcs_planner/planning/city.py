@@ -1,0 +1,220 @@
+"""City footprints: random cities like the paper's, and point-in-building tests.
+
+Pure: footprints in local ENU metres in, arrays out; randomness only from the
+``Generator`` argument.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "buildings_containing",
+    "footprint_problem",
+    "random_buildings",
+    "sample_free_ground",
+]
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+from shapely.validation import explain_validity
+
+from ..errors import InputError
+from ..model import Area, Building
+
+
+def footprint_problem(footprint_m: Sequence[Sequence[float]]) -> str | None:
+    """Why a footprint is not a usable simple polygon, or None when it is.
+
+    Parameters
+    ----------
+    footprint_m : (k, 2) float, ENU m
+
+    Returns
+    -------
+    str or None
+        e.g. ``has 2 points, needs at least 3`` or ``is self-intersecting at (70, 90)``.
+    """
+    pts = np.asarray(footprint_m, dtype=float).reshape(-1, 2)
+    if len(pts) >= 2 and np.array_equal(pts[0], pts[-1]):
+        pts = pts[:-1]
+    if len(pts) < 3:
+        return f"has {len(pts)} distinct points, needs at least 3"
+    poly = Polygon(pts)
+    if poly.area <= 0.0:
+        return "has zero area (its points are collinear)"
+    if not poly.is_valid:
+        reason = explain_validity(poly)
+        if "Self-intersection" in reason or "Ring Self-intersection" in reason:
+            where = reason[reason.find("[") :] if "[" in reason else ""
+            return f"is self-intersecting {where}".strip()
+        return f"is not a simple polygon ({reason})"
+    return None
+
+
+def buildings_containing(buildings: Sequence[Building], points_m: np.ndarray) -> np.ndarray:
+    """Index of the building each point stands inside, or -1 on free ground.
+
+    Points on a footprint's boundary count as inside.
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    points_m : (n, 2) float, ENU m
+
+    Returns
+    -------
+    (n,) int
+    """
+    p = np.asarray(points_m, dtype=float).reshape(-1, 2)
+    out = np.full(len(p), -1, dtype=np.int64)
+    if len(p) == 0 or not buildings:
+        return out
+    polys = [Polygon(b.footprint_m) for b in buildings]
+    tree = shapely.STRtree(polys)
+    pts = shapely.points(p)
+    pt_idx, poly_idx = tree.query(pts, predicate="intersects")
+    # later buildings do not override earlier ones: keep the first hit per point
+    order = np.lexsort((poly_idx, pt_idx))
+    pt_idx, poly_idx = pt_idx[order], poly_idx[order]
+    first = np.ones(len(pt_idx), dtype=bool)
+    first[1:] = pt_idx[1:] != pt_idx[:-1]
+    out[pt_idx[first]] = poly_idx[first]
+    return out
+
+
+def random_buildings(
+    area: Area,
+    *,
+    count: int,
+    height_m: tuple[float, float],
+    size_m: tuple[float, float],
+    street_m: float,
+    rng: np.random.Generator,
+    max_attempts: int = 200,
+) -> tuple[Building, ...]:
+    """A random city like the paper's section 4: non-overlapping rectangular
+    footprints inside the area, separated by streets.
+
+    Parameters
+    ----------
+    area : Area
+        Buildings lie wholly inside it.
+    count : int
+        Buildings wanted.
+    height_m : (lo, hi) float, m
+        Heights are uniform in this range.
+    size_m : (lo, hi) float, m
+        Width and depth of each footprint, each uniform in this range.
+    street_m : float, m
+        Minimum clear gap between any two footprints.
+    rng : numpy.random.Generator
+    max_attempts : int
+        Placement attempts per building before giving up.
+
+    Returns
+    -------
+    tuple of Building
+        Named ``random[i]``.
+
+    Raises
+    ------
+    InputError
+        The area cannot hold ``count`` such buildings (the message says how many fit).
+    """
+    lo_s, hi_s = size_m
+    placed = np.zeros((0, 4))  # x0, y0, x1, y1
+    boxes: list[np.ndarray] = []
+    batch = 64
+    attempts = 0
+    while len(boxes) < count and attempts < max_attempts * count:
+        wh = rng.uniform(lo_s, hi_s, size=(batch, 2))
+        span_x = area.x_max_m - area.x_min_m - wh[:, 0]
+        span_y = area.y_max_m - area.y_min_m - wh[:, 1]
+        ok = (span_x >= 0) & (span_y >= 0)
+        x0 = area.x_min_m + rng.uniform(0.0, 1.0, batch) * np.maximum(span_x, 0.0)
+        y0 = area.y_min_m + rng.uniform(0.0, 1.0, batch) * np.maximum(span_y, 0.0)
+        cands = np.stack([x0, y0, x0 + wh[:, 0], y0 + wh[:, 1]], axis=1)
+        for cand, fits in zip(cands, ok, strict=True):
+            attempts += 1
+            if not fits:
+                continue
+            if len(placed):
+                clear = (
+                    (cand[0] >= placed[:, 2] + street_m)
+                    | (cand[2] + street_m <= placed[:, 0])
+                    | (cand[1] >= placed[:, 3] + street_m)
+                    | (cand[3] + street_m <= placed[:, 1])
+                )
+                if not clear.all():
+                    continue
+            placed = np.vstack([placed, cand])
+            boxes.append(cand)
+            if len(boxes) == count:
+                break
+    if len(boxes) < count:
+        raise InputError(
+            f"could place only {len(boxes)} of {count} buildings {lo_s:g}-{hi_s:g} m across "
+            f"with {street_m:g} m streets in the area"
+        )
+    heights = rng.uniform(height_m[0], height_m[1], size=count)
+    return tuple(
+        Building(
+            footprint_m=np.array([[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]]),
+            height_m=float(h),
+            name=f"random[{i}]",
+        )
+        for i, (b, h) in enumerate(zip(boxes, heights, strict=True))
+    )
+
+
+def sample_free_ground(
+    buildings: Sequence[Building],
+    region: Area,
+    count: int,
+    *,
+    rng: np.random.Generator,
+    clearance_m: float = 0.0,
+    max_rounds: int = 100,
+) -> np.ndarray:
+    """Uniform random points on free ground (outside every footprint).
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    region : Area
+        Where to sample.
+    count : int
+    rng : numpy.random.Generator
+    clearance_m : float
+        Keep at least this far from any footprint.
+    max_rounds : int
+        Rejection rounds before giving up.
+
+    Returns
+    -------
+    (count, 2) float, ENU m
+
+    Raises
+    ------
+    InputError
+        The region is (almost) entirely built up.
+    """
+    out = np.zeros((0, 2))
+    polys = [Polygon(b.footprint_m).buffer(clearance_m) if clearance_m else Polygon(b.footprint_m) for b in buildings]
+    blocked = shapely.union_all(polys) if polys else None
+    if blocked is not None:
+        shapely.prepare(blocked)
+    for _ in range(max_rounds):
+        need = count - len(out)
+        if need <= 0:
+            break
+        n_try = max(16, 2 * need)
+        p = rng.uniform([region.x_min_m, region.y_min_m], [region.x_max_m, region.y_max_m], size=(n_try, 2))
+        if blocked is not None:
+            p = p[~shapely.intersects_xy(blocked, p[:, 0], p[:, 1])]
+        out = np.vstack([out, p[:need]])
+    if len(out) < count:
+        raise InputError(f"found free ground for only {len(out)} of {count} points: the region is built up")
+    return out

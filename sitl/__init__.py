@@ -1,0 +1,1 @@
+"""Built-in fixed-wing SITL that speaks MAVLink like ArduPlane (later issues)."""
