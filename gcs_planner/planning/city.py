@@ -1,23 +1,31 @@
-"""City footprints: random cities like the paper's, and point-in-building tests.
+"""City model: random cities like the paper's, point-in-building tests, and
+the city as one triangle mesh.
 
-Pure: footprints in local ENU metres in, arrays out; randomness only from the
-``Generator`` argument.
+Pure: footprints in local ENU metres in, arrays and meshes out; randomness only
+from the ``Generator`` argument.  Reading mesh files is in
+:mod:`gcs_planner.city_io`.
 """
 
 from __future__ import annotations
 
 __all__ = [
     "buildings_containing",
+    "city_mesh",
     "footprint_problem",
+    "mesh_problems",
     "random_buildings",
     "sample_free_ground",
+    "tall_buildings",
+    "triangulate_footprint",
 ]
 
 from collections.abc import Sequence
 
 import numpy as np
 import shapely
+import trimesh
 from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
 from ..errors import InputError
@@ -42,15 +50,21 @@ def footprint_problem(footprint_m: Sequence[Sequence[float]]) -> str | None:
     if len(pts) < 3:
         return f"has {len(pts)} distinct points, needs at least 3"
     poly = Polygon(pts)
-    if poly.area <= 0.0:
-        return "has zero area (its points are collinear)"
-    if not poly.is_valid:
+    if not poly.is_valid and poly.length > 0 and not _collinear(pts):
         reason = explain_validity(poly)
         if "Self-intersection" in reason or "Ring Self-intersection" in reason:
             where = reason[reason.find("[") :] if "[" in reason else ""
             return f"is self-intersecting {where}".strip()
         return f"is not a simple polygon ({reason})"
+    if poly.area <= 0.0 or not poly.is_valid:
+        return "has zero area (its points are collinear)"
     return None
+
+
+def _collinear(pts: np.ndarray) -> bool:
+    centred = pts - pts.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return bool(sv[-1] <= 1e-9 * max(sv[0], 1e-300))
 
 
 def buildings_containing(buildings: Sequence[Building], points_m: np.ndarray) -> np.ndarray:
@@ -218,3 +232,115 @@ def sample_free_ground(
     if len(out) < count:
         raise InputError(f"found free ground for only {len(out)} of {count} points: the region is built up")
     return out
+
+
+def triangulate_footprint(footprint_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate a simple-polygon footprint (constrained Delaunay, by shapely).
+
+    Parameters
+    ----------
+    footprint_m : (k, 2) float, ENU m
+
+    Returns
+    -------
+    vertices : (v, 2) float, ENU m
+        The footprint's distinct vertices.
+    faces : (f, 3) int
+        Counter-clockwise triangles indexing ``vertices``; they tile the footprint.
+
+    Raises
+    ------
+    InputError
+        The footprint is not a usable simple polygon.
+    """
+    problem = footprint_problem(footprint_m)
+    if problem:
+        raise InputError(f"footprint {problem}")
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(orient(Polygon(footprint_m))))
+    corners = np.stack([shapely.get_coordinates(t)[:3] for t in tris])  # (f, 3, 2)
+    vertices, inverse = np.unique(corners.reshape(-1, 2), axis=0, return_inverse=True)
+    faces = inverse.reshape(-1, 3)
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    cw = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) < 0
+    faces[cw] = faces[cw][:, ::-1]
+    return vertices, faces
+
+
+def city_mesh(buildings: Sequence[Building], extra_mesh: trimesh.Trimesh | None = None) -> trimesh.Trimesh:
+    """The city as one triangle mesh in local ENU metres.
+
+    Every footprint is triangulated (:func:`triangulate_footprint`) and extruded
+    from the ground (z = 0) to its height with
+    :func:`trimesh.creation.extrude_triangulation`; the prisms are merged with
+    ``extra_mesh`` (a loaded city model, already in ENU metres), if any.
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    extra_mesh : trimesh.Trimesh, optional
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Possibly empty (no faces) when there is nothing to build.
+
+    Raises
+    ------
+    InputError
+        A footprint is unusable or a height is not a positive finite number.
+    """
+    parts: list[trimesh.Trimesh] = []
+    for b in buildings:
+        if not (np.isfinite(b.height_m) and b.height_m > 0):
+            raise InputError(f"building {b.name or '?'}: height must be a positive number, got {b.height_m!r}")
+        try:
+            vertices, faces = triangulate_footprint(b.footprint_m)
+        except InputError as exc:
+            raise InputError(f"building {b.name or '?'}: {exc}") from None
+        parts.append(trimesh.creation.extrude_triangulation(vertices, faces, b.height_m))
+    if extra_mesh is not None and len(extra_mesh.faces):
+        parts.append(extra_mesh)
+    if not parts:
+        return trimesh.Trimesh(vertices=np.zeros((0, 3)), faces=np.zeros((0, 3), dtype=np.int64))
+    return parts[0].copy() if len(parts) == 1 else trimesh.util.concatenate(parts)
+
+
+def mesh_problems(mesh: trimesh.Trimesh) -> tuple[str, ...]:
+    """What is odd about a loaded city mesh, as warnings (empty when nothing is).
+
+    Line of sight works on any triangle soup, so none of these is an error:
+    an open (not watertight) mesh still blocks where its surfaces are.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        In local ENU metres.
+
+    Returns
+    -------
+    tuple of str
+    """
+    out: list[str] = []
+    if len(mesh.faces) and not mesh.is_watertight:
+        out.append(
+            "the mesh is not watertight: line of sight uses its surfaces as they are, "
+            "and points cannot be tested for being inside it"
+        )
+    if len(mesh.vertices) and mesh.bounds[0][2] < -1.0:
+        out.append(f"the mesh reaches {mesh.bounds[0][2]:.1f} m below the ground (z = 0): is it in local ENU metres?")
+    return tuple(out)
+
+
+def tall_buildings(buildings: Sequence[Building], altitude_m: float) -> tuple[int, ...]:
+    """Indices of the buildings at least as tall as the flight altitude.
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    altitude_m : float, m
+
+    Returns
+    -------
+    tuple of int
+    """
+    return tuple(i for i, b in enumerate(buildings) if b.height_m >= altitude_m)
