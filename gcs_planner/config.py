@@ -381,7 +381,7 @@ def _problems_from_pydantic(
             hint = difflib.get_close_matches(str(loc[-1]), known, n=1)
             msg = "unknown key" + (f" (did you mean {hint[0]}?)" if hint else f" (known keys: {', '.join(known)})")
         elif etype == "missing":
-            msg = "is required but missing"
+            msg = "required key is missing"
         elif etype == "finite_number":
             msg = f"must be a finite number, got {_describe(value)}"
         elif etype in _TYPE_WORDS:
@@ -411,7 +411,9 @@ def _problems_from_pydantic(
         if key in seen:
             continue
         seen.add(key)
-        problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=_line_of(lines, loc)))
+        # a missing key has no line of its own: point at its parent mapping, unless that is the whole file
+        line = _line_of(lines, loc[:-1]) if etype == "missing" and len(loc) > 1 else None if etype == "missing" else _line_of(lines, loc)
+        problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=line))
     return problems
 
 

@@ -7,7 +7,9 @@ instead of a traceback::
     GcsPlannerError
     ├── ConfigError          a config file is missing, unreadable or invalid
     ├── InputError           bad data handed to a pure function (NaN, wrong shape)
-    └── PlanningError        the planner cannot produce a plan from valid input
+    ├── PlanningError        the planner cannot produce a plan from valid input
+    ├── LinkError            a MAVLink link cannot be opened or used
+    └── SitlError            the built-in simulator cannot start or run
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ __all__ = [
     "ConfigProblem",
     "GcsPlannerError",
     "InputError",
+    "LinkError",
     "PlanningError",
+    "SitlError",
 ]
 
 from dataclasses import dataclass
@@ -75,3 +79,11 @@ class InputError(GcsPlannerError, ValueError):
 
 class PlanningError(GcsPlannerError):
     """A plan cannot be built from otherwise valid input."""
+
+
+class LinkError(GcsPlannerError):
+    """A MAVLink link cannot be opened or used (bad connection string, socket error)."""
+
+
+class SitlError(GcsPlannerError):
+    """The built-in simulator cannot start or run (bad settings, ports in use)."""

@@ -91,7 +91,7 @@ def test_unknown_key_suggests_the_right_one(tmp_path: Path, capsys: pytest.Captu
     doc["vehicles"][1]["speeed_m_s"] = doc["vehicles"][1].pop("speed_m_s")
     err = _fails(_write(tmp_path, doc), capsys)
     assert "vehicles[1].speeed_m_s: unknown key (did you mean speed_m_s?)" in err
-    assert "vehicles[1].speed_m_s: is required but missing" in err
+    assert "vehicles[1].speed_m_s: required key is missing" in err
 
 
 def test_unknown_top_level_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
