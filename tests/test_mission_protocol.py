@@ -1,0 +1,228 @@
+"""Mission protocol state machines with scripted lost, duplicated and reordered messages.
+
+The vehicle side here is a script (a test double): the real vehicle-side
+behaviour is tested against the built-in SITL and third-party clients.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from gcs_planner.mavlink.link import MemoryLink, mavlink2 as M
+from gcs_planner.mavlink.mission_protocol import (
+    ClearMachine,
+    DownloadMachine,
+    RetryPolicy,
+    UploadMachine,
+    WireItem,
+    run,
+    same_mission,
+)
+
+VEHICLE = 1
+POLICY = RetryPolicy(timeout_s=1.5, retries=3)
+
+
+def _items(n: int) -> list[WireItem]:
+    return [
+        WireItem(seq=i, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=M.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1,
+                 param1=0, param2=0, param3=0, param4=0, x=558721000 + 100 * i, y=-42882000 - 50 * i, z=100.0)
+        for i in range(n)
+    ]
+
+
+class _Vehicle:
+    """Scripted vehicle end: encodes real MAVLink frames from system 1."""
+
+    def __init__(self) -> None:
+        self.mav = M.MAVLink(None, srcSystem=VEHICLE, srcComponent=1)
+
+    def msg(self, m: M.MAVLink_message) -> M.MAVLink_message:
+        # round-trip through bytes so the machine sees exactly what a socket would deliver
+        buf = m.pack(self.mav)
+        parser = M.MAVLink(None)
+        return parser.parse_buffer(buf)[0]
+
+    def request(self, seq: int, legacy: bool = False) -> M.MAVLink_message:
+        cls = M.MAVLink_mission_request_message if legacy else M.MAVLink_mission_request_int_message
+        return self.msg(cls(255, 190, seq, 0))
+
+    def ack(self, code: int) -> M.MAVLink_message:
+        return self.msg(M.MAVLink_mission_ack_message(255, 190, code, 0))
+
+
+def _types(out: list[M.MAVLink_message]) -> list[str]:
+    return [m.get_type() for m in out]
+
+
+def test_upload_happy_path_with_legacy_requests() -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(3), target_system=VEHICLE, policy=POLICY)
+    assert _types(up.start(0.0)) == ["MISSION_COUNT"]
+    for seq in range(3):
+        out = up.on_message(v.request(seq, legacy=True), 0.1 * seq)
+        assert _types(out) == ["MISSION_ITEM_INT"] and out[0].seq == seq
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.5)
+    assert up.done and up.result.ok and up.result.reason == "accepted"
+
+
+def test_upload_lost_request_resends_then_recovers() -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(2), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    assert up.on_tick(1.0) == []
+    assert _types(up.on_tick(1.6)) == ["MISSION_COUNT"]  # request lost: count again
+    up.on_message(v.request(0), 1.7)
+    assert _types(up.on_tick(3.3)) == ["MISSION_ITEM_INT"]  # next request lost: item again
+    up.on_message(v.request(1), 3.4)
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 3.5)
+    assert up.result.ok and up.result.resends == 2
+
+
+def test_upload_duplicated_and_out_of_order_requests() -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(3), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    assert up.on_message(v.request(1), 0.1)[0].seq == 1
+    assert up.on_message(v.request(0), 0.2)[0].seq == 0
+    assert up.on_message(v.request(0), 0.3)[0].seq == 0  # duplicate answered again
+    assert up.on_message(v.request(7), 0.35) == []  # beyond the count: ignored
+    up.on_message(v.request(2), 0.4)
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.5)
+    assert up.result.ok
+
+
+def test_upload_error_ack_then_more_requests_is_tolerated() -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(2), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    up.on_message(v.request(0), 0.1)
+    up.on_message(v.ack(M.MAV_MISSION_INVALID_SEQUENCE), 0.2)  # ArduPilot complains mid-upload...
+    assert not up.done
+    up.on_message(v.request(1), 0.3)  # ...and goes on requesting
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.4)
+    assert up.result.ok
+
+
+@pytest.mark.parametrize(
+    "code", [M.MAV_MISSION_ERROR, M.MAV_MISSION_NO_SPACE, M.MAV_MISSION_UNSUPPORTED, M.MAV_MISSION_INVALID_PARAM5_X, M.MAV_MISSION_DENIED]
+)
+def test_upload_each_nack_code_fails_clearly(code: int) -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(2), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    up.on_message(v.ack(code), 0.1)
+    assert not up.done
+    up.on_tick(1.7)
+    assert up.done and not up.result.ok and up.result.ack == code
+    assert M.enums["MAV_MISSION_RESULT"][code].name in up.result.reason
+
+
+def test_upload_timeout_after_retries() -> None:
+    up = UploadMachine(_items(1), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    sent = [up.on_tick(1.5 * k + 0.01) for k in range(1, 6)]
+    assert [len(s) for s in sent] == [1, 1, 1, 0, 0]
+    assert up.done and up.result.reason == "timeout" and up.result.ack is None
+
+
+def test_messages_from_other_systems_are_ignored() -> None:
+    other = M.MAVLink(None, srcSystem=7, srcComponent=1)
+    up = UploadMachine(_items(1), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    stray = M.MAVLink(None).parse_buffer(M.MAVLink_mission_request_int_message(255, 190, 0, 0).pack(other))[0]
+    assert up.on_message(stray, 0.1) == []
+
+
+def test_download_with_lost_item_and_legacy_items() -> None:
+    v = _Vehicle()
+    dl = DownloadMachine(target_system=VEHICLE, policy=POLICY)
+    assert _types(dl.start(0.0)) == ["MISSION_REQUEST_LIST"]
+    out = dl.on_message(v.msg(M.MAVLink_mission_count_message(255, 190, 2, 0)), 0.1)
+    assert _types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
+    legacy = M.MAVLink_mission_item_message(255, 190, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, 16, 0, 1, 0, 0, 0, 0, 55.8721, -4.2882, 100, 0)
+    out = dl.on_message(v.msg(legacy), 0.2)
+    assert out[0].seq == 1
+    assert _types(dl.on_tick(1.8)) == ["MISSION_REQUEST_INT"]  # item 1 lost: asked again
+    item1 = M.MAVLink_mission_item_int_message(255, 190, 1, 6, 17, 0, 1, 0, 0, -200, 0, 558722000, -42881000, 100, 0)
+    out = dl.on_message(v.msg(item1), 1.9)
+    assert _types(out) == ["MISSION_ACK"]
+    items = dl.result.items
+    assert dl.result.ok and len(items) == 2
+    # a legacy item carries float32 degrees: about 1e-5 deg of resolution at this latitude
+    assert abs(items[0].x - 558721000) <= 60 and abs(items[0].y - -42882000) <= 60 and items[0].frame == 3
+    assert items[1].param3 == -200
+
+
+def test_same_mission_tolerates_ardupilot_frames_and_home() -> None:
+    planned = _items(3)
+    back = [WireItem(**{**_asdict(it), "frame": M.MAV_FRAME_GLOBAL_RELATIVE_ALT}) for it in planned]
+    back[0] = WireItem(**{**_asdict(planned[0]), "x": 0, "y": 0, "z": 0.0})
+    assert same_mission(planned, back, skip_home=True)
+    assert not same_mission(planned, back, skip_home=False)
+    moved = list(back)
+    moved[2] = WireItem(**{**_asdict(back[2]), "x": back[2].x + 50})
+    assert not same_mission(planned, moved, skip_home=True)
+
+
+def _asdict(it: WireItem) -> dict:
+    return {f: getattr(it, f) for f in WireItem.__slots__}
+
+
+@dataclass
+class _FakeClock:
+    t: float = 0.0
+
+    def __call__(self) -> float:
+        self.t += 0.01
+        return self.t
+
+
+def _serve(vehicle: MemoryLink, count_ack: int | None = None) -> None:
+    """A minimal scripted vehicle over the memory link: answers one upload."""
+    msg = None
+    while msg is None:
+        msg = vehicle.recv(1.0)
+    assert msg.get_type() == "MISSION_COUNT"
+    if count_ack is not None:
+        vehicle.send(M.MAVLink_mission_ack_message(255, 190, count_ack, 0))
+        return
+    for seq in range(msg.count):
+        vehicle.send(M.MAVLink_mission_request_message(255, 190, seq, 0))
+        got = None
+        while got is None or got.get_type() != "MISSION_ITEM_INT" or got.seq != seq:
+            got = vehicle.recv(1.0)
+    vehicle.send(M.MAVLink_mission_ack_message(255, 190, M.MAV_MISSION_ACCEPTED, 0))
+
+
+def test_run_over_memory_link_with_duplicated_request() -> None:
+    import threading
+
+    gcs, vehicle = MemoryLink.pair(b_system=VEHICLE)
+    vehicle.inject("duplicate", msg_type="MISSION_REQUEST", count=1)
+    t = threading.Thread(target=_serve, args=(vehicle,), daemon=True)
+    t.start()
+    res = run(UploadMachine(_items(4), target_system=VEHICLE, policy=POLICY), gcs, _FakeClock())
+    t.join(5)
+    assert res.ok and res.reason == "accepted"
+
+
+def test_run_over_memory_link_no_space() -> None:
+    import threading
+
+    gcs, vehicle = MemoryLink.pair(b_system=VEHICLE)
+    t = threading.Thread(target=_serve, args=(vehicle, M.MAV_MISSION_NO_SPACE), daemon=True)
+    t.start()
+    res = run(UploadMachine(_items(2), target_system=VEHICLE, policy=RetryPolicy(timeout_s=0.2, retries=1)), gcs, _FakeClock())
+    t.join(5)
+    assert not res.ok and res.ack == M.MAV_MISSION_NO_SPACE and "NO_SPACE" in res.reason
+
+
+def test_clear() -> None:
+    v = _Vehicle()
+    c = ClearMachine(target_system=VEHICLE, policy=POLICY)
+    assert _types(c.start(0.0)) == ["MISSION_CLEAR_ALL"]
+    c.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.1)
+    assert c.result.ok
