@@ -22,7 +22,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from gcs_planner.model import GroupingSettings
+from gcs_planner.settings import GroupingSettings
 from gcs_planner.planning.grouping import build_target_graph, group_targets, modularity
 
 AREA = ([0.0, 0.0], [500.0, 700.0])

@@ -23,6 +23,8 @@ from rich.table import Table
 from . import __version__
 from .config import load_scenario
 from .errors import GcsPlannerError
+from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, write_wpl_files
+from .model import Plan, Scenario
 from .plan_json import plan_to_json
 from .planning.pipeline import build_plan
 
@@ -64,9 +66,30 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
     if args.json:
         _write_json(doc, args.json)
+    written = _exports(args, scenario, plan)
     if not to_stdout:
         _print_plan_summary(console, doc, args.json)
+    for path in written:
+        console.print(f"wrote {path}", highlight=False)
     return EXIT_OK
+
+
+def _exports(args: argparse.Namespace, scenario: Scenario, plan: Plan) -> list[Path]:
+    """The files asked for with --qgc-plan, --wpl, --geojson and --plot."""
+    written: list[Path] = []
+    try:
+        if args.qgc_plan:
+            written += write_qgc_plans(args.qgc_plan, plan.missions, scenario.planner.flavour, scenario.origin)
+        if args.wpl:
+            written += write_wpl_files(args.wpl, plan.missions)
+        if args.geojson:
+            doc = scene_geojson(scenario, plan.tracks, plan.grouping, plan.circles, plan.transitions)
+            written.append(write_geojson(args.geojson, doc))
+        if args.plot:
+            written.append(plot_scene(args.plot, scenario, plan.tracks, plan.grouping, plan.circles, plan.transitions))
+    except OSError as exc:
+        raise _CliError(f"{exc.filename or ''}: cannot write: {exc.strerror or exc}") from None
+    return written
 
 
 def _print_plan_summary(console: Console, doc: dict[str, Any], json_path: str | None) -> None:
@@ -77,12 +100,28 @@ def _print_plan_summary(console: Console, doc: dict[str, Any], json_path: str | 
         f"{g['groups_made']} groups ({g['method']}), modularity Q = {doc['modularity']:.4f}",
         highlight=False,
     )
+    circles = {c["group"]: c for c in doc["circles"]}
+    vehicles: dict[int, list[str]] = {}
+    for a in doc["assignments"]:
+        vehicles.setdefault(a["group"], []).append(str(a["vehicle"]))
+    joins = {t["vehicle"]: t["join_time_s"] for t in doc["transitions"]}
     table = Table(show_header=True, header_style="bold")
-    table.add_column("group", justify="right")
-    table.add_column("targets", justify="right")
-    table.add_column("centroid E, N (m)", justify="right")
-    for grp in doc["groups"]:
-        table.add_row(str(grp["id"]), str(grp["size"]), f"{grp['centroid_m'][0]:.1f}, {grp['centroid_m'][1]:.1f}")
+    for col in ("group", "targets", "centroid E, N (m)", "circle E, N (m)", "V", "V centroid", "vehicle", "join (s)"):
+        table.add_column(col, justify="right")
+    for gid in [g["id"] for g in doc["groups"]] or ([-1] if -1 in circles else []):
+        grp = next((g for g in doc["groups"] if g["id"] == gid), None)
+        c = circles.get(gid)
+        vs = vehicles.get(gid, [])
+        table.add_row(
+            str(gid) if gid >= 0 else "(none)",
+            str(grp["size"]) if grp else "0",
+            f"{grp['centroid_m'][0]:.1f}, {grp['centroid_m'][1]:.1f}" if grp else "-",
+            f"{c['center_m'][0]:.1f}, {c['center_m'][1]:.1f} {c['direction']}" if c else "-",
+            f"{c['visibility']:.3f}" if c else "-",
+            f"{c['visibility_centroid']:.3f}" if c else "-",
+            ", ".join(vs) or "-",
+            ", ".join(f"{joins[int(v)]:.0f}" for v in vs) or "-",
+        )
     console.print(table)
     timing = ", ".join(f"{k} {v:.1f} ms" for k, v in doc["timing_ms"].items())
     console.print(f"timing: {timing}", highlight=False)
@@ -103,6 +142,10 @@ def _build_parser() -> argparse.ArgumentParser:
     plan.add_argument("config", metavar="CONFIG.yaml", help="mission config (see README, 'Config format')")
     plan.add_argument("--json", metavar="OUT.json", help="write the plan as JSON ('-' for stdout)")
     plan.add_argument("--seed", type=int, help="seed of the planner's randomness (default: planner.seed)")
+    plan.add_argument("--qgc-plan", metavar="DIR", help="write one QGroundControl .plan file per vehicle into DIR")
+    plan.add_argument("--wpl", metavar="DIR", help="write one 'QGC WPL 110' waypoint file per vehicle into DIR")
+    plan.add_argument("--geojson", metavar="FILE", help="write buildings, targets, groups, circles and paths as GeoJSON")
+    plan.add_argument("--plot", metavar="FILE.png", help="draw the scene (buildings, groups, circles, paths)")
     plan.set_defaults(func=_cmd_plan)
     return parser
 

@@ -21,7 +21,7 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -29,19 +29,18 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, 
 
 from .errors import ConfigError, ConfigProblem, InputError
 from .geo import geodetic_to_enu, heading_deg_to_course_rad
-from .model import (
-    Airframe,
-    Area,
-    Building,
-    Camera,
+from .model import Airframe, Area, Building, Camera, Origin, Scenario, Tracks, VehicleState
+from .settings import (
+    AssignmentSettings,
     GroupingSettings,
-    Origin,
+    Landing,
+    LoiterSettings,
+    MissionSettings,
     PlannerSettings,
-    Scenario,
-    Tracks,
-    VehicleState,
+    TransitionSettings,
 )
-from .planning.city import buildings_containing, footprint_problem, random_buildings, sample_free_ground
+from .city_io import load_mesh_file
+from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
 # --------------------------------------------------------------------------- schema
 
@@ -120,6 +119,7 @@ class AirframeModel(_Section):
 class CameraModel(_Section):
     fov_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)]
     range_max_m: PositiveReal
+    boresight: Literal["centroid", "max_coverage"] = "centroid"
 
 
 class VehicleModel(_Section):
@@ -129,6 +129,7 @@ class VehicleModel(_Section):
     heading_deg: Real = 0.0
     speed_m_s: PositiveReal
     alt_m: PositiveReal | None = None
+    autopilot: Literal["ardupilot", "px4"] | None = None
 
 
 class TargetModel(_Section):
@@ -155,11 +156,78 @@ class GroupingModel(_Section):
     dense_max: Annotated[int, Field(strict=True, ge=0)] = _GROUPING_DEFAULTS.dense_max
 
 
+_LOITER = LoiterSettings()
+_TRANSITION = TransitionSettings()
+_ASSIGNMENT = AssignmentSettings()
+_MISSIONS = MissionSettings()
+_LANDING = Landing()
+
+
+class LoiterModel(_Section):
+    samples: Annotated[int, Field(strict=True, ge=3, le=3600)] = _LOITER.samples
+    method: Literal["optimised", "paper"] = _LOITER.method
+    flight_margin_m: NonNegReal | None = None
+    direction: Literal["ccw", "cw"] = _LOITER.direction
+    report_paper: StrictBool = _LOITER.report_paper
+
+
+class TreeModel(_Section):
+    branches: Annotated[int, Field(strict=True, ge=3, le=9)] = _TRANSITION.tree_branches
+    step_s: PositiveReal = _TRANSITION.tree_step_s
+    horizon: Annotated[int, Field(strict=True, ge=1, le=12)] = _TRANSITION.tree_horizon
+    alpha: NonNegReal = _TRANSITION.tree_alpha
+    cost: Literal["min_node", "path_sum"] = _TRANSITION.tree_cost
+    tolerance: PositiveReal = _TRANSITION.tree_tolerance
+    max_time_s: PositiveReal = _TRANSITION.tree_max_time_s
+
+    @field_validator("branches")
+    @classmethod
+    def _odd(cls, v: int) -> int:
+        if v % 2 == 0:
+            raise ValueError(f"{v} must be odd (straight, plus pairs of left and right turns)")
+        return v
+
+
+class TransitionModel(_Section):
+    method: Literal["dubins", "tree"] = _TRANSITION.method
+    speed_m_s: PositiveReal | None = None
+    sample_period_s: PositiveReal = _TRANSITION.sample_period_s
+    on_circle_tolerance_m: NonNegReal = _TRANSITION.on_circle_tolerance_m
+    on_circle_tolerance_deg: NonNegReal = math.degrees(_TRANSITION.on_circle_tolerance_rad)
+    tree: TreeModel = TreeModel()
+
+
+class AssignmentModel(_Section):
+    hysteresis_s: NonNegReal = _ASSIGNMENT.hysteresis_s
+    min_overlap: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)] = _ASSIGNMENT.min_overlap
+    phase_tolerance_deg: NonNegReal = math.degrees(_ASSIGNMENT.phase_tolerance_rad)
+
+
+class LandingModel(_Section):
+    position_m: Point2 = _LANDING.position_m
+    approach_m: Point2 = _LANDING.approach_m
+    approach_alt_m: PositiveReal = _LANDING.approach_alt_m
+
+
+class MissionsModel(_Section):
+    flavour: Literal["ardupilot", "px4"] = "ardupilot"
+    l1_period_s: PositiveReal = _MISSIONS.l1_period_s
+    l1_damping: PositiveReal = _MISSIONS.l1_damping
+    acceptance_radius_m: NonNegReal = _MISSIONS.acceptance_radius_m
+    landing: LandingModel = LandingModel()
+
+
 class PlannerModel(_Section):
     groups: Annotated[int, Field(strict=True, ge=1)]
     regroup_period_s: PositiveReal = 60.0
     seed: Int = 0
+    preset: Literal["default", "paper"] = "default"
+    line_of_sight: Literal["auto", "embree", "numpy", "trimesh"] = "auto"
     grouping: GroupingModel = GroupingModel()
+    loiter: LoiterModel = LoiterModel()
+    transition: TransitionModel = TransitionModel()
+    assignment: AssignmentModel = AssignmentModel()
+    missions: MissionsModel = MissionsModel()
 
 
 class ConfigModel(_Section):
@@ -457,10 +525,14 @@ def _build(
     ]
     if cfg.city.geojson:
         buildings.extend(_geojson_buildings(base_dir / cfg.city.geojson, origin, add, warnings.append))
+    mesh = None
     if cfg.city.mesh:
-        mesh_path = base_dir / cfg.city.mesh
-        if not mesh_path.is_file():
-            add(("city", "mesh"), f"no such file: {mesh_path}")
+        try:
+            mesh = load_mesh_file(base_dir / cfg.city.mesh)
+        except InputError as exc:
+            add(("city", "mesh"), str(exc))
+        else:
+            warnings.extend(f"city.mesh: {w}" for w in mesh_problems(mesh))
     if cfg.city.random is not None and cfg.city.random.count:
         r = cfg.city.random
         try:
@@ -499,34 +571,90 @@ def _build(
             course_rad=float(heading_deg_to_course_rad(v.heading_deg)),
             speed_m_s=v.speed_m_s,
             alt_m=v.alt_m if v.alt_m is not None else alt,
+            flavour=v.autopilot or cfg.planner.missions.flavour,
         )
         for v in cfg.vehicles
     )
     targets = _targets(cfg, area, buildings, warnings)
-    g = cfg.planner.grouping
-    planner = PlannerSettings(
-        groups=cfg.planner.groups,
-        regroup_period_s=cfg.planner.regroup_period_s,
-        seed=cfg.planner.seed,
-        grouping=GroupingSettings(
-            refine=g.refine,
-            tolerance=g.tolerance,
-            refined_tolerance=g.refined_tolerance,
-            max_iterations=g.max_iterations,
-            dense_max=g.dense_max,
-        ),
-    )
+    planner = _planner_settings(cfg.planner)
     return Scenario(
         name=cfg.name,
         origin=origin,
         area=area,
         buildings=tuple(buildings),
         airframe=airframe,
-        camera=Camera(fov_deg=cfg.camera.fov_deg, range_max_m=cfg.camera.range_max_m),
+        camera=Camera(
+            fov_deg=cfg.camera.fov_deg,
+            range_max_m=cfg.camera.range_max_m,
+            boresight=_preset(cfg.camera, "boresight", cfg.planner.preset, "centroid"),
+        ),
         vehicles=vehicles,
         targets=targets,
         planner=planner,
         warnings=tuple(warnings),
+        city_mesh=mesh,
+        line_of_sight_backend=cfg.planner.line_of_sight,
+    )
+
+
+def _preset(section: BaseModel, key: str, preset: str, paper_value: object) -> Any:
+    """A key's value: as written, else the preset's (``paper``), else the default."""
+    if preset == "paper" and key not in section.model_fields_set:
+        return paper_value
+    return getattr(section, key)
+
+
+def _planner_settings(p: PlannerModel) -> PlannerSettings:
+    """``planner.preset: paper`` selects the paper's methods for every key not written out."""
+    g, lo, tr, asg, mi = p.grouping, p.loiter, p.transition, p.assignment, p.missions
+    return PlannerSettings(
+        groups=p.groups,
+        regroup_period_s=p.regroup_period_s,
+        seed=p.seed,
+        flavour=mi.flavour,
+        grouping=GroupingSettings(
+            refine=_preset(g, "refine", p.preset, False),
+            tolerance=g.tolerance,
+            refined_tolerance=g.refined_tolerance,
+            max_iterations=g.max_iterations,
+            dense_max=g.dense_max,
+        ),
+        loiter=LoiterSettings(
+            samples=lo.samples,
+            method=_preset(lo, "method", p.preset, "paper"),
+            flight_margin_m=lo.flight_margin_m,
+            direction=lo.direction,
+            report_paper=lo.report_paper,
+        ),
+        transition=TransitionSettings(
+            method=_preset(tr, "method", p.preset, "tree"),
+            speed_m_s=tr.speed_m_s,
+            sample_period_s=tr.sample_period_s,
+            on_circle_tolerance_m=tr.on_circle_tolerance_m,
+            on_circle_tolerance_rad=math.radians(tr.on_circle_tolerance_deg),
+            tree_branches=tr.tree.branches,
+            tree_step_s=tr.tree.step_s,
+            tree_horizon=tr.tree.horizon,
+            tree_alpha=tr.tree.alpha,
+            tree_cost=tr.tree.cost,
+            tree_tolerance=tr.tree.tolerance,
+            tree_max_time_s=tr.tree.max_time_s,
+        ),
+        assignment=AssignmentSettings(
+            hysteresis_s=asg.hysteresis_s,
+            min_overlap=asg.min_overlap,
+            phase_tolerance_rad=math.radians(asg.phase_tolerance_deg),
+        ),
+        missions=MissionSettings(
+            l1_period_s=mi.l1_period_s,
+            l1_damping=mi.l1_damping,
+            acceptance_radius_m=mi.acceptance_radius_m,
+        ),
+        landing=Landing(
+            position_m=mi.landing.position_m,
+            approach_m=mi.landing.approach_m,
+            approach_alt_m=mi.landing.approach_alt_m,
+        ),
     )
 
 

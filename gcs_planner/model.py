@@ -17,19 +17,27 @@ __all__ = [
     "Camera",
     "Group",
     "Grouping",
-    "GroupingSettings",
     "Origin",
     "Plan",
-    "PlannerSettings",
     "Scenario",
     "Tracks",
     "VehicleState",
 ]
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+
+from .settings import PlannerSettings
+
+if TYPE_CHECKING:  # the plan's later stages are defined by the modules that compute them
+    import trimesh
+
+    from .planning.assign import AssignmentResult
+    from .planning.loiter import CircleOverlap, LoiterCircle
+    from .planning.missions import MissionItem
+    from .planning.transition import Transition
 
 
 def _frozen_array(value: object, dtype: type, shape_tail: tuple[int, ...]) -> np.ndarray:
@@ -125,10 +133,16 @@ class Airframe:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Camera:
-    """Gimballed camera: a cone of full angle ``fov_deg`` and a maximum slant range."""
+    """Gimballed camera: a cone of full angle ``fov_deg`` and a maximum slant range.
+
+    ``boresight`` is the pointing policy: ``centroid`` (the paper's: aim at the
+    assigned group's centroid on the ground) or ``max_coverage`` (aim so the
+    cone holds as many of the group's targets as possible).
+    """
 
     fov_deg: float
     range_max_m: float
+    boresight: Literal["centroid", "max_coverage"] = "centroid"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -141,6 +155,7 @@ class VehicleState:
     course_rad: float
     speed_m_s: float
     alt_m: float
+    flavour: Literal["ardupilot", "px4"] = "ardupilot"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -183,44 +198,6 @@ class Tracks:
     @staticmethod
     def empty() -> Tracks:
         return Tracks(ids=np.zeros(0, np.int64), positions_m=np.zeros((0, 2)), velocities_m_s=np.zeros((0, 2)))
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class GroupingSettings:
-    """Settings of the modularity grouping (paper section 3.1).
-
-    Attributes
-    ----------
-    refine : bool
-        Apply vertex-moving fine-tuning after the spectral bisection (the
-        project's default); ``False`` is the paper's plain method.
-    tolerance : float
-        Power-iteration stop in the paper's method: ``||x_{k+1} - x_k|| <= tolerance``.
-    refined_tolerance : float
-        The same stop when ``refine`` is on: the vertex moves settle the signs of
-        the near-zero components, so a loose tolerance loses no modularity.
-    max_iterations : int
-        Power-iteration cap per bisection.
-    dense_max : int
-        Largest graph for which a dense modularity matrix is formed; above it B
-        is applied as a sparse operator.
-    """
-
-    refine: bool = True
-    tolerance: float = 1e-5
-    refined_tolerance: float = 1e-2
-    max_iterations: int = 3000
-    dense_max: int = 400
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class PlannerSettings:
-    """Planner settings (``planner:`` in the config)."""
-
-    groups: int
-    regroup_period_s: float
-    seed: int = 0
-    grouping: GroupingSettings = field(default_factory=GroupingSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -308,6 +285,8 @@ class Scenario:
     targets: Tracks
     planner: PlannerSettings
     warnings: tuple[str, ...] = ()
+    city_mesh: trimesh.Trimesh | None = None
+    line_of_sight_backend: str = "auto"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -322,6 +301,15 @@ class Plan:
         The tracks that were grouped (inside the area), rows as in ``grouping``.
     outside_ids : tuple of int
         Track ids outside the operational area, not planned for.
+    circles : tuple of LoiterCircle
+        One per group, in group order (one over the area's centre, group -1,
+        when there are no targets).
+    overlaps : tuple of CircleOverlap
+    assignment : AssignmentResult or None
+        None when there are no vehicles.
+    transitions : tuple of Transition
+        One per assigned vehicle.
+    missions : dict of vehicle id to tuple of MissionItem
     timing_ms : dict of str to float
         Wall time of each stage, measured with the caller's clock.
     warnings : tuple of str
@@ -331,4 +319,9 @@ class Plan:
     tracks: Tracks
     outside_ids: tuple[int, ...]
     timing_ms: dict[str, float]
+    circles: tuple[LoiterCircle, ...] = ()
+    overlaps: tuple[CircleOverlap, ...] = ()
+    assignment: AssignmentResult | None = None
+    transitions: tuple[Transition, ...] = ()
+    missions: dict[int, tuple[MissionItem, ...]] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()

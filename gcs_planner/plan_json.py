@@ -9,6 +9,9 @@ __all__ = ["plan_to_json"]
 
 from typing import Any
 
+import numpy as np
+
+from .geo import wrap_pi
 from .model import Plan, Scenario
 
 PLAN_FORMAT_VERSION = 1
@@ -57,6 +60,60 @@ def plan_to_json(plan: Plan, scenario: Scenario) -> dict[str, Any]:
             "outside": len(plan.outside_ids),
             "outside_ids": list(plan.outside_ids),
         },
+        "circles": [
+            {
+                "group": c.group,
+                "center_m": [round(float(c.center_m[0]), 3), round(float(c.center_m[1]), 3)],
+                "radius_m": float(c.radius_m),
+                "altitude_m": float(c.altitude_m),
+                "direction": c.direction,
+                "visibility": round(float(c.visibility), 6),
+                "visibility_centroid": round(float(c.visibility_centroid), 6),
+                "visibility_paper": None if c.visibility_paper is None else round(float(c.visibility_paper), 6),
+                "center_paper_m": None if c.center_paper_m is None else [round(float(v), 3) for v in c.center_paper_m],
+                "mean_slant_range_m": round(float(c.mean_slant_range_m), 3),
+                "aim_m": [round(float(v), 3) for v in c.aim_m],
+                "targets": int(c.n_targets),
+            }
+            for c in plan.circles
+        ],
+        "circle_overlaps": [{"groups": list(o.groups), "distance_m": round(float(o.distance_m), 3)} for o in plan.overlaps],
+        "assignments": [
+            {
+                "vehicle": a.vehicle_id,
+                "group": a.group_id,
+                "slot": a.slot,
+                "n_sharing": a.n_sharing,
+                "phase_rad": round(float(a.phase_rad), 6),
+                "transition_time_s": round(float(a.transition_time_s), 3),
+                "continued": bool(a.continued),
+            }
+            for a in (plan.assignment.assignments if plan.assignment else ())
+        ],
+        "unplanned_groups": list(plan.assignment.unplanned_groups) if plan.assignment else [],
+        "transitions": [
+            {
+                "vehicle": t.vehicle_id,
+                "method": t.method,
+                "join_time_s": round(float(t.join_time_s), 3),
+                "converged": bool(t.converged),
+                "start": t.start,
+                "word": t.word,
+                "states": _states(t.states),
+            }
+            for t in plan.transitions
+        ],
+        "missions": [
+            {"vehicle": vid, "items": [it.to_json() for it in items]} for vid, items in sorted(plan.missions.items())
+        ],
         "warnings": list(scenario.warnings) + list(plan.warnings),
         "timing_ms": {k: round(v, 3) for k, v in plan.timing_ms.items()},
     }
+
+
+def _states(states: np.ndarray) -> list[list[float]]:
+    """``[t_s, x_m, y_m, course_rad, speed_m_s]`` rows, course wrapped to (-pi, pi]."""
+    out = np.array(states, dtype=float, copy=True)
+    if len(out):
+        out[:, 3] = wrap_pi(out[:, 3])
+    return np.round(out, 4).tolist()

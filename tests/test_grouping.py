@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from gcs_planner.errors import InputError
-from gcs_planner.model import GroupingSettings
+from gcs_planner.settings import GroupingSettings
 from gcs_planner.planning.grouping import build_target_graph, group_targets, modularity, partition_graph
 
 PAPER = GroupingSettings(refine=False)

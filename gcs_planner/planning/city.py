@@ -327,7 +327,7 @@ def mesh_problems(mesh: trimesh.Trimesh) -> tuple[str, ...]:
             "and points cannot be tested for being inside it"
         )
     if len(mesh.vertices) and mesh.bounds[0][2] < -1.0:
-        out.append(f"the mesh reaches {mesh.bounds[0][2]:.1f} m below the ground (z = 0): is it in local ENU metres?")
+        out.append(f"the mesh reaches {-mesh.bounds[0][2]:.1f} m below the ground (z = 0): is it in local ENU metres?")
     return tuple(out)
 
 

@@ -33,7 +33,8 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay, QhullError
 
 from ..errors import InputError
-from ..model import Group, Grouping, GroupingSettings, StopReason
+from ..model import Group, Grouping, StopReason
+from ..settings import GroupingSettings
 
 _RADIUS_STEPS = 20  # unshifted steps that estimate the spectral radius for the shift
 _EPS_GAIN = 1e-12  # smallest modularity change (in units of 1/m) that counts as a rise

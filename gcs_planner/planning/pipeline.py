@@ -1,24 +1,65 @@
 """The planning pipeline: one function from tracks and vehicle states to a plan.
 
+tracks -> groups -> circles -> assignments -> transitions -> mission items.
+
 ``gcs-planner plan``, the daemon, ``demo`` and the Monte Carlo all call
 :func:`build_plan`; only where its inputs come from differs.  Pure but for the
 clock, which the caller passes in (``time.perf_counter`` at the edges, a fake
-in tests) to time each stage.
+in tests) to time each stage.  The line-of-sight engine, costly to build, is
+made once per scenario with :meth:`PlanningContext.from_scenario`.
 """
 
 from __future__ import annotations
 
-__all__ = ["Clock", "build_plan"]
+__all__ = ["Clock", "PlanningContext", "build_plan", "previous_targets"]
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..model import Plan, Scenario, Tracks, VehicleState
+from .assign import assign_groups
 from .grouping import group_targets
+from .loiter import LoiterCircle, plan_circles
+from .missions import MissionItem, build_mission
+from .transition import Transition, plan_transition
+from .visibility import LineOfSight
 
 Clock = Callable[[], float]
 """A monotonic clock in seconds (``time.perf_counter``)."""
+
+NO_TARGETS_GROUP = -1
+"""Group id of the circle over the area's centre planned when there are no targets."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class PlanningContext:
+    """What the pipeline reuses between cycles of one scenario.
+
+    Attributes
+    ----------
+    los : LineOfSight
+        The city's line-of-sight engine (building it takes tens of ms).
+    """
+
+    los: LineOfSight
+
+    @staticmethod
+    def from_scenario(scenario: Scenario) -> PlanningContext:
+        return PlanningContext(
+            los=LineOfSight.from_buildings(
+                scenario.buildings, mesh=scenario.city_mesh, backend=scenario.line_of_sight_backend
+            )
+        )
+
+
+def previous_targets(plan: Plan | None) -> dict[int, frozenset[int]] | None:
+    """Each vehicle's group, as target ids, in a previous plan (for assignment stability)."""
+    if plan is None or plan.assignment is None:
+        return None
+    members = {g.id: frozenset(g.target_ids) for g in plan.grouping.groups}
+    return {a.vehicle_id: members.get(a.group_id, frozenset()) for a in plan.assignment.assignments}
 
 
 def build_plan(
@@ -28,6 +69,9 @@ def build_plan(
     *,
     rng: np.random.Generator,
     clock: Clock,
+    context: PlanningContext | None = None,
+    previous: Plan | None = None,
+    flavours: Mapping[int, str] | None = None,
 ) -> Plan:
     """Run the pipeline once.
 
@@ -37,46 +81,160 @@ def build_plan(
         Every known target; only those inside ``scenario.area`` are planned for
         (the paper's "inside X").
     vehicles : sequence of VehicleState
-        The aircraft to plan for.
+        The aircraft to plan for (may be empty: groups and circles only).
     scenario : Scenario
         City, airframe, camera and planner settings.
     rng : numpy.random.Generator
         All randomness of the run.
     clock : callable returning seconds
         Used only to fill ``Plan.timing_ms``.
+    context : PlanningContext, optional
+        Reused line-of-sight engine; built from the scenario when omitted.
+    previous : Plan, optional
+        The last plan, so that vehicles keep continuing groups (hysteresis).
+    flavours : mapping of vehicle id to ``ardupilot`` / ``px4``, optional
+        Mission flavour per vehicle (from telemetry); default
+        ``VehicleState.flavour``.
 
     Returns
     -------
     Plan
     """
     t_start = clock()
+    planner = scenario.planner
+    ctx = context or PlanningContext.from_scenario(scenario)
     inside = scenario.area.contains(tracks.positions_m)
     planned = tracks.subset(inside)
     warnings: list[str] = []
+    timing: dict[str, float] = {}
+
+    n_groups = planner.groups
+    if vehicles and len(vehicles) < n_groups:
+        warnings.append(
+            f"planner.groups is {n_groups} but only {len(vehicles)} vehicle(s) are available: "
+            f"planning {len(vehicles)} group(s)"
+        )
+        n_groups = len(vehicles)
     if len(planned) == 0:
-        warnings.append("no targets inside the area: nothing to group")
+        warnings.append("no targets inside the area: every vehicle loiters over the area's centre")
+
     t0 = clock()
-    grouping = group_targets(
-        planned.positions_m,
-        scenario.planner.groups,
-        rng=rng,
-        ids=planned.ids,
-        settings=scenario.planner.grouping,
-    )
-    t1 = clock()
+    grouping = group_targets(planned.positions_m, n_groups, rng=rng, ids=planned.ids, settings=planner.grouping)
+    timing["grouping"] = 1e3 * (clock() - t0)
     if grouping.stop_reason == "fewer_targets_than_groups":
         warnings.append(
-            f"only {len(planned)} target(s) inside the area for {scenario.planner.groups} groups: "
-            f"planned {len(grouping.groups)} group(s)"
+            f"only {len(planned)} target(s) inside the area for {n_groups} groups: planned {len(grouping.groups)} group(s)"
         )
     elif grouping.stop_reason == "no_positive_split":
-        warnings.append(
-            f"stopped at {len(grouping.groups)} of {scenario.planner.groups} groups: no further split raises modularity"
+        warnings.append(f"stopped at {len(grouping.groups)} of {n_groups} groups: no further split raises modularity")
+
+    t0 = clock()
+    if grouping.groups:
+        loiter = plan_circles(
+            grouping.groups,
+            planned.positions_m,
+            los=ctx.los,
+            airframe=scenario.airframe,
+            camera=scenario.camera,
+            area=scenario.area,
+            rng=rng,
+            buildings=scenario.buildings,
+            settings=planner.loiter,
         )
+        circles = loiter.circles
+        overlaps = loiter.overlaps
+        warnings.extend(loiter.warnings)
+        warnings.extend(
+            f"loiter circles of groups {o.groups[0]} and {o.groups[1]} overlap (centres {o.distance_m:.0f} m apart)"
+            for o in overlaps
+        )
+    else:
+        circles = (_area_centre_circle(scenario),)
+        overlaps = ()
+    timing["circles"] = 1e3 * (clock() - t0)
+
+    assignment = None
+    transitions: tuple[Transition, ...] = ()
+    missions: dict[int, tuple[MissionItem, ...]] = {}
+    timing["assignment"] = timing["transitions"] = timing["missions"] = 0.0
+    if vehicles:
+        group_ids = [c.group for c in circles]
+        members = {g.id: g.target_ids for g in grouping.groups}
+        t0 = clock()
+        assignment = assign_groups(
+            vehicles,
+            group_ids,
+            circles,
+            [members.get(gid, ()) for gid in group_ids],
+            scenario.airframe,
+            previous=previous_targets(previous),
+            settings=planner.assignment,
+            speed_m_s=planner.transition.speed_m_s,
+        )
+        timing["assignment"] = 1e3 * (clock() - t0)
+        warnings.extend(assignment.warnings)
+
+        circle_of = {c.group: c for c in circles}
+        by_id = {v.id: v for v in vehicles}
+        t0 = clock()
+        transitions = tuple(
+            plan_transition(
+                by_id[a.vehicle_id],
+                circle_of[a.group_id],
+                scenario.airframe,
+                planner.transition,
+                join_angle_rad=a.join_angle_rad,
+            )
+            for a in assignment.assignments
+        )
+        timing["transitions"] = 1e3 * (clock() - t0)
+        for tr in transitions:
+            if not tr.converged:
+                warnings.append(f"vehicle {tr.vehicle_id}: the {tr.method} transition did not reach its circle")
+
+        t0 = clock()
+        for a, tr in zip(assignment.assignments, transitions, strict=True):
+            flavour = (flavours or {}).get(a.vehicle_id, by_id[a.vehicle_id].flavour)
+            missions[a.vehicle_id] = build_mission(
+                tr,
+                circle_of[a.group_id],
+                scenario.origin,
+                flavour,  # type: ignore[arg-type]
+                landing=planner.landing,
+                settings=planner.missions,
+            )
+        timing["missions"] = 1e3 * (clock() - t0)
+
+    timing["total"] = 1e3 * (clock() - t_start)
     return Plan(
         grouping=grouping,
         tracks=planned,
         outside_ids=tuple(int(i) for i in tracks.ids[~inside]),
-        timing_ms={"grouping": 1e3 * (t1 - t0), "total": 1e3 * (clock() - t_start)},
+        circles=tuple(circles),
+        overlaps=tuple(overlaps),
+        assignment=assignment,
+        transitions=transitions,
+        missions=missions,
+        timing_ms=timing,
         warnings=tuple(warnings),
+    )
+
+
+def _area_centre_circle(scenario: Scenario) -> LoiterCircle:
+    """A minimum-radius circle over the area's centre, for a plan without targets."""
+    c = scenario.area.center_m
+    return LoiterCircle(
+        group=NO_TARGETS_GROUP,
+        center_m=c,
+        radius_m=scenario.airframe.turn_radius_min_m,
+        altitude_m=scenario.airframe.altitude_m,
+        direction=scenario.planner.loiter.direction,
+        visibility=0.0,
+        visibility_centroid=0.0,
+        visibility_paper=None,
+        center_paper_m=None,
+        mean_slant_range_m=0.0,
+        aim_m=c,
+        n_targets=0,
+        evaluations=0,
     )

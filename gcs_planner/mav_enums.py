@@ -1,0 +1,47 @@
+"""Named MAVLink constants for the modules that must not import pymavlink.
+
+The pure planning modules build mission items but never import pymavlink
+(see DESIGN.md, "Direction of imports"); they take the numbers from here.
+``tests/test_mav_enums.py`` checks every value against
+``pymavlink.mavutil.mavlink``, so a name here always means what the MAVLink
+common dialect says.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "MAV_AUTOPILOT_ARDUPILOTMEGA",
+    "MAV_AUTOPILOT_PX4",
+    "MAV_CMD_DO_LAND_START",
+    "MAV_CMD_NAV_LAND",
+    "MAV_CMD_NAV_LOITER_UNLIM",
+    "MAV_CMD_NAV_WAYPOINT",
+    "MAV_FRAME_GLOBAL",
+    "MAV_FRAME_GLOBAL_INT",
+    "MAV_FRAME_GLOBAL_RELATIVE_ALT",
+    "MAV_FRAME_GLOBAL_RELATIVE_ALT_INT",
+    "MAV_MISSION_TYPE_MISSION",
+    "MAV_TYPE_FIXED_WING",
+]
+
+# MAV_CMD
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_LAND_START = 189
+
+# MAV_FRAME
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+# MAV_MISSION_TYPE
+MAV_MISSION_TYPE_MISSION = 0
+
+# MAV_AUTOPILOT (also QGroundControl's .plan "firmwareType")
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+
+# MAV_TYPE (also QGroundControl's .plan "vehicleType")
+MAV_TYPE_FIXED_WING = 1

@@ -1,0 +1,387 @@
+"""Group-to-vehicle assignment minimising the total transition time.
+
+The cost of sending vehicle ``v`` to group ``g`` is the time of the shortest
+Dubins path from its pose onto the group's loiter circle
+(:func:`.dubins.shortest_to_circle`, all pairs in one vectorised call), at the
+vehicle's transition speed.  :func:`scipy.optimize.linear_sum_assignment`
+picks the assignment of least total time.
+
+* More groups than vehicles: the ``n_vehicles`` largest groups (most targets;
+  lower id on ties) are planned, the others listed in
+  ``AssignmentResult.unplanned_groups`` with a warning.
+* More vehicles than groups: every group gets one vehicle, the extra vehicles
+  go to the largest groups in turn (round robin by size), and the vehicles
+  sharing a circle are spaced evenly round it.  The spacing is expressed as a
+  *loiter phase*: a vehicle loitering on a circle of radius ``R`` at speed
+  ``v`` is at polar angle ``psi + s (v / R) t`` at time ``t`` from now (``s =
+  +1`` counter-clockwise, ``-1`` clockwise), and ``psi = phi_join - s (v / R)
+  T_join`` is its phase.  The vehicle of the group with the quickest join
+  (slot 0) keeps its optimal join; the vehicle in slot ``j`` of ``k`` gets the
+  join angle whose shortest path gives phase ``psi_0 - s 2 pi j / k``, i.e. it
+  trails the first by ``j / k`` of a lap.  Among the join angles that meet the
+  phase the one with the shortest path is taken; when none meets it within
+  ``phase_tolerance_rad`` the closest is used, ``Assignment.phase_error_rad``
+  says by how much, and a warning is added.  A vehicle that starts close to
+  the circle cannot reach every phase with a shortest path (joining further
+  round only means flying along the circle), so the residual must be taken up
+  while loitering (a speed offset: at 20 vs 30 m/s on a 250 m circle a lap
+  gains 1/3 of a lap).  Same-speed loiters are assumed.
+* Stability across re-plans: each vehicle's previous targets are matched to
+  the new groups by Jaccard overlap; the group of largest overlap (at least
+  ``min_overlap``) *continues* the vehicle's old one, and its cost is lowered by
+  ``hysteresis_s``, so the vehicle is moved to another group only if that
+  shortens the total transition time by more than ``hysteresis_s``.
+
+Pure: arrays and dataclasses in, new ones out.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "Assignment",
+    "AssignmentResult",
+    "AssignmentSettings",
+    "assign_groups",
+    "jaccard_matrix",
+    "transition_times",
+]
+
+import math
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import InputError
+from ..settings import AssignmentSettings
+from ..model import Airframe, VehicleState
+from .dubins import join_lengths, shortest_to_circle
+from .transition import CircleLike
+
+_PHASE_SWEEP = 720  # join angles searched for a phase-spaced join
+
+
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Assignment:
+    """One vehicle's group.
+
+    Attributes
+    ----------
+    vehicle_id : int
+    group_id : int
+    slot : int
+        Position among the vehicles sharing the group's circle (0 leads).
+    n_sharing : int
+        How many vehicles share the circle.
+    join_angle_rad : float or None
+        Join point to plan the transition to (polar angle about the centre,
+        ``[0, 2 pi)``); ``None`` for the optimal join (slot 0).
+    phase_rad : float
+        Loiter phase ``psi`` (module docstring) of the planned join, ``[0, 2 pi)``.
+    transition_time_s : float, s
+        Time of the planned (Dubins) transition.
+    phase_error_rad : float, rad
+        How far the planned join's phase misses the even spacing (0 for slot 0).
+    continued : bool
+        The group continues the vehicle's previous group (by target overlap).
+    """
+
+    vehicle_id: int
+    group_id: int
+    slot: int
+    n_sharing: int
+    join_angle_rad: float | None
+    phase_rad: float
+    transition_time_s: float
+    phase_error_rad: float
+    continued: bool
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class AssignmentResult:
+    """The assignment of one planning cycle.
+
+    Attributes
+    ----------
+    assignments : tuple of Assignment
+        One per vehicle, in the order of the vehicles given.
+    unplanned_groups : tuple of int
+        Groups no vehicle was assigned (more groups than vehicles).
+    times_s : (n_vehicles, n_groups) float, s
+        Optimal transition time of every vehicle to every group's circle.
+    total_time_s : float, s
+        Sum of the planned transition times.
+    warnings : tuple of str
+    """
+
+    assignments: tuple[Assignment, ...]
+    unplanned_groups: tuple[int, ...]
+    times_s: np.ndarray
+    total_time_s: float
+    warnings: tuple[str, ...] = ()
+
+    def by_vehicle(self) -> dict[int, Assignment]:
+        return {a.vehicle_id: a for a in self.assignments}
+
+
+def _speeds(vehicles: Sequence[VehicleState], airframe: Airframe, speed_m_s: float | None) -> np.ndarray:
+    v = np.array([veh.speed_m_s if speed_m_s is None else speed_m_s for veh in vehicles], dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise InputError("vehicle speeds must be finite")
+    return np.clip(v, airframe.speed_min_m_s, airframe.speed_max_m_s)
+
+
+def _circle_arrays(circles: Sequence[CircleLike]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    centers = np.array([np.asarray(c.center_m, dtype=float).reshape(2) for c in circles]).reshape(-1, 2)
+    radii = np.array([float(c.radius_m) for c in circles], dtype=float)
+    for c in circles:
+        if c.direction not in ("cw", "ccw"):
+            raise InputError(f"circle direction must be 'cw' or 'ccw', got {c.direction!r}")
+    ccw = np.array([c.direction == "ccw" for c in circles], dtype=bool)
+    if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(radii)) and np.all(radii > 0)):
+        raise InputError("circle centres and radii must be finite, radii positive")
+    return centers, radii, ccw
+
+
+def _poses(vehicles: Sequence[VehicleState]) -> np.ndarray:
+    poses = np.array([[v.position_m[0], v.position_m[1], v.course_rad] for v in vehicles], dtype=float).reshape(-1, 3)
+    if not np.all(np.isfinite(poses)):
+        raise InputError("vehicle positions and courses must be finite")
+    return poses
+
+
+def transition_times(
+    vehicles: Sequence[VehicleState],
+    circles: Sequence[CircleLike],
+    airframe: Airframe,
+    *,
+    speed_m_s: float | None = None,
+) -> np.ndarray:
+    """Optimal (Dubins) transition time of every vehicle onto every circle.
+
+    Parameters
+    ----------
+    vehicles : sequence of VehicleState, length n_v
+    circles : sequence of CircleLike, length n_c
+    airframe : Airframe
+    speed_m_s : float, optional
+        Transition speed; default each vehicle's own, clipped to the airframe's range.
+
+    Returns
+    -------
+    (n_v, n_c) float, s
+    """
+    nv, nc = len(vehicles), len(circles)
+    if nv == 0 or nc == 0:
+        return np.zeros((nv, nc))
+    poses = _poses(vehicles)
+    centers, radii, ccw = _circle_arrays(circles)
+    join = shortest_to_circle(
+        np.repeat(poses, nc, axis=0),
+        np.tile(centers, (nv, 1)),
+        np.tile(radii, nv),
+        np.tile(ccw, nv),
+        float(airframe.turn_radius_min_m),
+    )
+    return join.length_m.reshape(nv, nc) / _speeds(vehicles, airframe, speed_m_s)[:, None]
+
+
+def jaccard_matrix(previous: Sequence[Collection[int]], current: Sequence[Collection[int]]) -> np.ndarray:
+    """Jaccard overlap ``|A & B| / |A | B|`` of every previous set with every current one.
+
+    Returns
+    -------
+    (len(previous), len(current)) float in [0, 1]; 0 where both sets are empty.
+    """
+    prev = [frozenset(int(i) for i in a) for a in previous]
+    cur = [frozenset(int(i) for i in b) for b in current]
+    out = np.zeros((len(prev), len(cur)))
+    for i, a in enumerate(prev):
+        for j, b in enumerate(cur):
+            union = len(a | b)
+            out[i, j] = len(a & b) / union if union else 0.0
+    return out
+
+
+def _slots_per_group(n_vehicles: int, sizes: np.ndarray) -> np.ndarray:
+    """How many vehicles each planned group gets: one each, extras round robin by size."""
+    n_groups = len(sizes)
+    counts = np.ones(n_groups, dtype=np.int64)
+    order = np.lexsort((np.arange(n_groups), -sizes))
+    for k in range(n_vehicles - n_groups):
+        counts[order[k % n_groups]] += 1
+    return counts
+
+
+def _wrap2pi(a: float | np.ndarray) -> np.ndarray:
+    return np.mod(a, 2.0 * np.pi)
+
+
+def _phase_join(
+    pose: np.ndarray, center: np.ndarray, radius: float, ccw: bool, rho: float, speed: float, target_phase: float
+) -> tuple[float, float, float]:
+    """Join angle whose shortest path gives the target loiter phase: (phi, time_s, phase_error_rad)."""
+    s = 1.0 if ccw else -1.0
+    omega = speed / radius
+    phi = np.linspace(0.0, 2.0 * np.pi, _PHASE_SWEEP, endpoint=False)[None, :]
+    one = (pose[None, :], center[None, :], np.array([radius]), np.array([ccw]))
+    length, _, _ = join_lengths(*one, phi, rho)
+    length = length[0]
+    phi = phi[0]
+    resid = np.remainder(phi - s * omega * length / speed - target_phase + np.pi, 2.0 * np.pi) - np.pi
+    nxt = np.roll(resid, -1)
+    # Sign changes of the residual that are not wrap-arounds of +-pi.
+    cross = (np.sign(resid) != np.sign(nxt)) & (np.abs(resid - nxt) < np.pi)
+    if np.any(cross):
+        i = np.flatnonzero(cross)
+        w = resid[i] / (resid[i] - nxt[i])
+        roots = phi[i] + w * (2.0 * np.pi / _PHASE_SWEEP)
+        # Refine each root by a few secant steps, all at once.
+        lo = phi[i]
+        hi = phi[i] + 2.0 * np.pi / _PHASE_SWEEP
+        r_lo, r_hi = resid[i], nxt[i]
+        for _ in range(3):
+            lr, _, _ = join_lengths(
+                np.repeat(pose[None, :], len(roots), 0), np.repeat(center[None, :], len(roots), 0),
+                np.full(len(roots), radius), np.full(len(roots), ccw), roots[:, None], rho,
+            )
+            rr = np.remainder(roots - s * omega * lr[:, 0] / speed - target_phase + np.pi, 2.0 * np.pi) - np.pi
+            left = np.sign(rr) == np.sign(r_lo)
+            lo = np.where(left, roots, lo)
+            r_lo = np.where(left, rr, r_lo)
+            hi = np.where(left, hi, roots)
+            r_hi = np.where(left, r_hi, rr)
+            denom = np.where(r_lo != r_hi, r_lo - r_hi, 1.0)
+            roots = lo + (r_lo / denom) * (hi - lo)
+        lr, _, _ = join_lengths(
+            np.repeat(pose[None, :], len(roots), 0), np.repeat(center[None, :], len(roots), 0),
+            np.full(len(roots), radius), np.full(len(roots), ccw), roots[:, None], rho,
+        )
+        lr = lr[:, 0]
+        rr = np.remainder(roots - s * omega * lr / speed - target_phase + np.pi, 2.0 * np.pi) - np.pi
+        best = int(np.argmin(np.where(np.abs(rr) < np.radians(1.0), lr, lr + 1e12 * np.abs(rr))))
+        return float(_wrap2pi(roots[best])), float(lr[best] / speed), float(abs(rr[best]))
+    j = int(np.argmin(np.abs(resid)))
+    return float(phi[j]), float(length[j] / speed), float(abs(resid[j]))
+
+
+def assign_groups(
+    vehicles: Sequence[VehicleState],
+    group_ids: Sequence[int],
+    circles: Sequence[CircleLike],
+    group_targets: Sequence[Collection[int]],
+    airframe: Airframe,
+    *,
+    previous: Mapping[int, Collection[int]] | None = None,
+    settings: AssignmentSettings = AssignmentSettings(),
+    speed_m_s: float | None = None,
+) -> AssignmentResult:
+    """Assign groups (their loiter circles) to vehicles.
+
+    Parameters
+    ----------
+    vehicles : sequence of VehicleState
+    group_ids : sequence of int
+        Id of each group; ``circles`` and ``group_targets`` follow this order.
+    circles : sequence of CircleLike
+        Each group's loiter circle.
+    group_targets : sequence of collections of int
+        Each group's target ids (their count ranks the groups).
+    airframe : Airframe
+    previous : mapping of vehicle id to target ids, optional
+        The targets each vehicle's group held in the previous plan.
+    settings : AssignmentSettings
+    speed_m_s : float, optional
+        Transition speed, as in :class:`.transition.TransitionSettings`.
+
+    Returns
+    -------
+    AssignmentResult
+        No vehicles or no groups: no assignments (and a warning for the latter).
+    """
+    n_v, n_g = len(vehicles), len(group_ids)
+    if len(circles) != n_g or len(group_targets) != n_g:
+        raise InputError(f"{n_g} group ids, {len(circles)} circles and {len(group_targets)} target sets disagree")
+    if len({v.id for v in vehicles}) != n_v:
+        raise InputError("vehicle ids must be unique")
+    warnings: list[str] = []
+    times = transition_times(vehicles, circles, airframe, speed_m_s=speed_m_s)
+    if n_v == 0 or n_g == 0:
+        if n_g == 0 and n_v:
+            warnings.append("no groups to assign: vehicles keep their current missions")
+        return AssignmentResult(
+            assignments=(), unplanned_groups=tuple(int(g) for g in group_ids), times_s=times,
+            total_time_s=0.0, warnings=tuple(warnings),
+        )
+    sizes = np.array([len(t) for t in group_targets], dtype=np.int64)
+    gids = np.array([int(g) for g in group_ids], dtype=np.int64)
+
+    planned = np.arange(n_g)
+    if n_g > n_v:
+        order = np.lexsort((gids, -sizes))
+        planned = np.sort(order[:n_v])
+        dropped = np.sort(order[n_v:])
+        warnings.append(
+            f"{n_g} groups for {n_v} vehicle(s): planned the {n_v} largest "
+            f"(groups {', '.join(str(int(gids[i])) for i in planned)}); "
+            f"groups {', '.join(str(int(gids[i])) for i in dropped)} "
+            f"({int(sizes[dropped].sum())} targets) have no vehicle"
+        )
+    counts = _slots_per_group(n_v, sizes[planned])
+    col_group = np.repeat(planned, counts)  # group row index of every slot column
+
+    # Hysteresis: the group continuing a vehicle's previous one is cheaper by hysteresis_s.
+    cont = np.full(n_v, -1, dtype=np.int64)
+    if previous:
+        prev_sets = [previous.get(v.id, ()) for v in vehicles]
+        jac = jaccard_matrix(prev_sets, group_targets)
+        best = np.argmax(jac, axis=1)
+        ok = jac[np.arange(n_v), best] >= settings.min_overlap
+        cont = np.where(ok, best, -1)
+    cost = times[:, col_group].copy()
+    bonus = (cont[:, None] == col_group[None, :]) & (cont[:, None] >= 0)
+    cost[bonus] -= settings.hysteresis_s
+    rows, cols = linear_sum_assignment(cost)
+    group_of = np.empty(n_v, dtype=np.int64)
+    group_of[rows] = col_group[cols]
+
+    poses = _poses(vehicles)
+    centers, radii, ccw = _circle_arrays(circles)
+    speeds = _speeds(vehicles, airframe, speed_m_s)
+    rho = float(airframe.turn_radius_min_m)
+    joins = shortest_to_circle(poses, centers[group_of], radii[group_of], ccw[group_of], rho)
+
+    result: dict[int, Assignment] = {}
+    for g in planned:
+        members = np.flatnonzero(group_of == g)
+        members = members[np.argsort(times[members, g], kind="stable")]
+        k = len(members)
+        s = 1.0 if ccw[g] else -1.0
+        lead = members[0]
+        omega = speeds[lead] / radii[g]
+        phase0 = float(_wrap2pi(joins.join_angle_rad[lead] - s * omega * times[lead, g]))
+        for slot, i in enumerate(members):
+            if slot == 0:
+                phi, t_s, phase, fixed, err = float(joins.join_angle_rad[i]), float(times[i, g]), phase0, None, 0.0
+            else:
+                target = float(_wrap2pi(phase0 - s * 2.0 * np.pi * slot / k))
+                phi, t_s, err = _phase_join(poses[i], centers[g], float(radii[g]), bool(ccw[g]), rho, float(speeds[i]), target)
+                phase, fixed = target, phi
+                if err > settings.phase_tolerance_rad:
+                    warnings.append(
+                        f"vehicle {vehicles[i].id}: loiter phase on group {int(gids[g])} is "
+                        f"{math.degrees(err):.1f} deg off the even spacing"
+                    )
+            result[int(i)] = Assignment(
+                vehicle_id=int(vehicles[i].id), group_id=int(gids[g]), slot=slot, n_sharing=k,
+                join_angle_rad=fixed, phase_rad=phase, transition_time_s=t_s, phase_error_rad=err, continued=bool(cont[i] == g),
+            )
+    assignments = tuple(result[i] for i in range(n_v))
+    unplanned = tuple(int(gids[i]) for i in range(n_g) if i not in set(planned.tolist()))
+    return AssignmentResult(
+        assignments=assignments, unplanned_groups=unplanned, times_s=times,
+        total_time_s=float(sum(a.transition_time_s for a in assignments)), warnings=tuple(warnings),
+    )

@@ -1,0 +1,250 @@
+"""Transition and loiter circle -> MAVLink mission items (MISSION_ITEM_INT fields).
+
+One vehicle's mission is
+
+1. (ArduPilot only) item 0, the home position: a placeholder at the origin in
+   ``MAV_FRAME_GLOBAL`` that the uploader overwrites (ArduPilot reserves
+   item 0 for home; PX4 has no such item);
+2. ``MAV_CMD_NAV_WAYPOINT`` legs along the transition path;
+3. ``MAV_CMD_NAV_LOITER_UNLIM`` at the circle's centre, ``param3`` = radius,
+   positive for clockwise and negative for counter-clockwise (MAVLink spec);
+4. (PX4 only) a landing sequence after the loiter, never flown because the
+   loiter never ends, but required by PX4's ``MIS_TKO_LAND_REQ = 2``:
+   ``MAV_CMD_DO_LAND_START``, an approach waypoint, ``MAV_CMD_NAV_LAND``.
+
+Navigation items use ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``: ``x``/``y`` are
+latitude/longitude in degrees x 1e7 (through :func:`gcs_planner.geo.enu_to_geodetic`
+about the origin, longitude wrapped to ``[-180, 180)``), ``z`` metres above home.
+
+Waypoint spacing rule (:func:`waypoint_positions`).  ArduPlane's L1
+controller steers towards a point ``L1 = NAVL1_PERIOD * NAVL1_DAMPING * v / pi``
+ahead on the current leg (101 m at the defaults 17 s, 0.75 and 25 m/s).  The
+path is cut into equal pieces no longer than ``L1`` and a waypoint put at the
+end of each, then the waypoints where the path runs straight (heading change
+between the chords on either side below ``straight_tolerance_rad``) are
+dropped, since the controller flies a straight leg exactly between its ends.
+On a minimum-radius arc (200 m) a chord of ``L1`` departs from the arc by
+``L1^2 / 8 r`` = 6.4 m, about what the controller's own corner-cutting is;
+denser points would only make ArduPlane switch legs before reaching them
+(``WP_RADIUS``).  The last waypoint is the join point on the circle.
+
+Pure: dataclasses in, dataclasses out; constants from :mod:`gcs_planner.mav_enums`.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "Flavour",
+    "Landing",
+    "MissionItem",
+    "MissionSettings",
+    "build_mission",
+    "l1_distance_m",
+    "to_degE7",
+    "waypoint_positions",
+]
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import InputError
+from ..settings import Landing, MissionSettings
+from ..geo import enu_to_geodetic
+from ..mav_enums import (
+    MAV_CMD_DO_LAND_START,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_MISSION_TYPE_MISSION,
+)
+from ..model import Origin
+from .dubins import path_poses
+from .transition import CircleLike, Transition
+
+Flavour = Literal["ardupilot", "px4"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionItem:
+    """One mission item with the fields of MAVLink's MISSION_ITEM_INT.
+
+    Attributes
+    ----------
+    seq : int
+    frame : int
+        ``MAV_FRAME``.
+    command : int
+        ``MAV_CMD``.
+    current, autocontinue : int (0 or 1)
+    param1, param2, param3, param4 : float
+    x, y : int
+        Latitude and longitude, degrees x 1e7 (0 where unused).
+    z : float
+        Altitude, m (relative to home in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``).
+    mission_type : int
+        ``MAV_MISSION_TYPE``.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x * 1e-7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y * 1e-7
+
+    def to_json(self) -> dict[str, Any]:
+        """The item as a JSON-ready dict (the plan JSON's ``missions[].items[]``)."""
+        return asdict(self)
+
+
+
+
+
+
+def l1_distance_m(speed_m_s: float, settings: MissionSettings = MissionSettings()) -> float:
+    """ArduPlane's L1 distance ``period * damping * v / pi``, m."""
+    return settings.l1_period_s * settings.l1_damping * speed_m_s / math.pi
+
+
+def to_degE7(lat_deg: np.ndarray, lon_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Latitude/longitude in degrees -> int degrees x 1e7, valid MAVLink ranges.
+
+    Latitude is clipped to ``[-90, 90]``, longitude wrapped to ``[-180, 180)``
+    after rounding (so 179.99999999 becomes -180).
+
+    Returns
+    -------
+    x, y : ndarray of int64
+    """
+    lat = np.clip(np.round(np.asarray(lat_deg, dtype=float) * 1e7), -900_000_000, 900_000_000)
+    lon = np.round(np.asarray(lon_deg, dtype=float) * 1e7)
+    lon = np.mod(lon + 1_800_000_000, 3_600_000_000) - 1_800_000_000
+    return lat.astype(np.int64), lon.astype(np.int64)
+
+
+def waypoint_positions(transition: Transition, settings: MissionSettings = MissionSettings()) -> np.ndarray:
+    """Waypoints along a transition by the spacing rule (module docstring).
+
+    Parameters
+    ----------
+    transition : Transition
+    settings : MissionSettings
+
+    Returns
+    -------
+    (n, 2) float, ENU m
+        Waypoints after the start, the last one the join point; empty for an
+        instant join.
+    """
+    pieces = transition.pieces
+    total = float(pieces[:, 0].sum()) if len(pieces) else 0.0
+    if total <= 1e-6:
+        return np.zeros((0, 2))
+    l1 = l1_distance_m(transition.speed_m_s, settings)
+    n = max(1, int(math.ceil(total / l1 - 1e-9)))
+    s = np.linspace(0.0, total, n + 1)
+    start = transition.states[0, 1:4]
+    poses = path_poses(start, pieces[:, 0], pieces[:, 1], s)
+    pts = poses[:, :2]
+    if n >= 2:
+        chords = np.diff(pts, axis=0)
+        heading = np.arctan2(chords[:, 1], chords[:, 0])
+        turn = np.abs(np.remainder(np.diff(heading) + np.pi, 2.0 * np.pi) - np.pi)
+        keep_inner = turn >= settings.straight_tolerance_rad  # waypoints 1..n-1
+        keep = np.concatenate([[False], keep_inner, [True]])
+    else:
+        keep = np.array([False, True])
+    return pts[keep]
+
+
+def build_mission(
+    transition: Transition,
+    circle: CircleLike,
+    origin: Origin,
+    flavour: Flavour = "ardupilot",
+    *,
+    landing: Landing | None = None,
+    settings: MissionSettings = MissionSettings(),
+) -> tuple[MissionItem, ...]:
+    """One vehicle's mission: transition waypoints, then the unlimited loiter.
+
+    Parameters
+    ----------
+    transition : Transition
+        The path onto the circle (its states give the start and speed).
+    circle : CircleLike
+        ``center_m``, ``radius_m``, ``altitude_m`` (above home), ``direction``.
+    origin : Origin
+        The ENU origin, for latitude and longitude.
+    flavour : "ardupilot" or "px4"
+    landing : Landing, optional
+        PX4 only: the landing sequence's points; default :class:`Landing()`
+        (touchdown at the origin, approach 600 m west at 60 m).
+    settings : MissionSettings
+
+    Returns
+    -------
+    tuple of MissionItem
+        ``seq`` numbered from 0.
+    """
+    if flavour not in ("ardupilot", "px4"):
+        raise InputError(f"unknown autopilot flavour {flavour!r} (expected 'ardupilot' or 'px4')")
+    if circle.direction not in ("cw", "ccw"):
+        raise InputError(f"circle direction must be 'cw' or 'ccw', got {circle.direction!r}")
+    center = np.asarray(circle.center_m, dtype=float).reshape(-1)
+    radius = float(circle.radius_m)
+    alt = float(circle.altitude_m)
+    if center.shape != (2,) or not (np.all(np.isfinite(center)) and math.isfinite(radius) and math.isfinite(alt)):
+        raise InputError("circle centre, radius and altitude must be finite")
+    if radius <= 0:
+        raise InputError(f"circle radius must be positive, got {radius}")
+
+    wps = waypoint_positions(transition, settings)
+    # Every position item of the mission in ENU, converted in one call.
+    enu = [wps, center[None, :]]
+    land = landing if landing is not None else Landing()
+    if flavour == "px4":
+        enu.append(np.array([land.approach_m, land.approach_m, land.position_m], dtype=float))
+    pts = np.concatenate(enu, axis=0)
+    lat, lon, _ = enu_to_geodetic(
+        pts[:, 0], pts[:, 1], np.zeros(len(pts)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m
+    )
+    xs, ys = to_degE7(lat, lon)
+
+    rel = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    items: list[dict[str, Any]] = []
+    if flavour == "ardupilot":
+        hx, hy = to_degE7(np.array([origin.lat_deg]), np.array([origin.lon_deg]))
+        items.append(dict(frame=MAV_FRAME_GLOBAL, command=MAV_CMD_NAV_WAYPOINT, x=int(hx[0]), y=int(hy[0]), z=float(origin.alt_m)))
+    for i in range(len(wps)):
+        items.append(
+            dict(frame=rel, command=MAV_CMD_NAV_WAYPOINT, param2=float(settings.acceptance_radius_m), x=int(xs[i]), y=int(ys[i]), z=alt)
+        )
+    k = len(wps)
+    signed_radius = radius if circle.direction == "cw" else -radius
+    items.append(dict(frame=rel, command=MAV_CMD_NAV_LOITER_UNLIM, param3=signed_radius, x=int(xs[k]), y=int(ys[k]), z=alt))
+    if flavour == "px4":
+        items.append(dict(frame=rel, command=MAV_CMD_DO_LAND_START, x=int(xs[k + 1]), y=int(ys[k + 1]), z=0.0))
+        items.append(dict(frame=rel, command=MAV_CMD_NAV_WAYPOINT, x=int(xs[k + 2]), y=int(ys[k + 2]), z=float(land.approach_alt_m)))
+        items.append(dict(frame=rel, command=MAV_CMD_NAV_LAND, x=int(xs[k + 3]), y=int(ys[k + 3]), z=0.0))
+    return tuple(MissionItem(seq=i, **fields) for i, fields in enumerate(items))

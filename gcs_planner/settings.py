@@ -1,0 +1,278 @@
+"""Settings of every planning stage: plain frozen dataclasses, no dependencies.
+
+``config.py`` fills them from the config's ``planner:`` section; the pure
+planning modules take them as arguments.  Defaults are the project's
+(``planner.preset: paper`` selects the paper's methods, see README).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AssignmentSettings",
+    "GroupingSettings",
+    "Landing",
+    "LoiterSettings",
+    "MissionSettings",
+    "PlannerSettings",
+    "TransitionSettings",
+]
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .errors import InputError
+
+Method = Literal["dubins", "tree"]
+TreeCost = Literal["min_node", "path_sum"]
+Flavour = Literal["ardupilot", "px4"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GroupingSettings:
+    """Settings of the modularity grouping (paper section 3.1).
+
+    Attributes
+    ----------
+    refine : bool
+        Apply vertex-moving fine-tuning after the spectral bisection (the
+        project's default); ``False`` is the paper's plain method.
+    tolerance : float
+        Power-iteration stop in the paper's method: ``||x_{k+1} - x_k|| <= tolerance``.
+    refined_tolerance : float
+        The same stop when ``refine`` is on: the vertex moves settle the signs of
+        the near-zero components, so a loose tolerance loses no modularity.
+    max_iterations : int
+        Power-iteration cap per bisection.
+    dense_max : int
+        Largest graph for which a dense modularity matrix is formed; above it B
+        is applied as a sparse operator.
+    """
+
+    refine: bool = True
+    tolerance: float = 1e-5
+    refined_tolerance: float = 1e-2
+    max_iterations: int = 3000
+    dense_max: int = 400
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoiterSettings:
+    """Settings of the loiter-circle planner (``planner.loiter`` in the config).
+
+    Attributes
+    ----------
+    samples : int
+        K, circle points in the objective V.
+    method : {"optimised", "paper"}
+        Which optimiser chooses the circle.
+    flight_margin_m : float or None, m
+        Circle centres lie in the operational area grown by this on every side;
+        None means the circle radius.
+    direction : {"ccw", "cw"}
+        Direction of flight of every circle.
+    report_paper : bool
+        Also run the paper's method when ``method`` is ``optimised``, to report
+        its V and to use its result as a candidate.
+    screen_candidates : int
+        Points of the seeded jittered grid over the flight area in the
+        screening batch (one uniform point per cell).
+    screen_rings : tuple of float
+        Radii of the rings of candidates around the centroid, in units of r.
+    screen_ring_points : int
+        Candidates per ring.
+    screen_targets : int
+        Most targets used while screening (a seeded subset).
+    screen_stride : int
+        Screening uses every ``screen_stride``-th circle point.
+    finalists : int
+        Screened candidates scored on the full V before the local search.
+    local_step_m : float or None, m
+        First pattern-search step; None means r / 10.
+    local_tolerance_m : float, m
+        The pattern search stops when its step falls below this.
+    local_max_polls : int
+        Cap on pattern-search polls.
+    local_stride : int
+        The pattern search scores every ``local_stride``-th circle point.
+    local_finalists : int
+        Best points of the pattern search scored on the full V.
+    paper_step_m : float, m
+        Step of the paper's method along the escape direction.
+    paper_batch : int
+        Steps of the paper's method scored per line-of-sight batch.
+    paper_max_steps : int
+        Cap on the paper's steps.
+    """
+
+    samples: int = 72
+    method: Literal["optimised", "paper"] = "optimised"
+    flight_margin_m: float | None = None
+    direction: Literal["ccw", "cw"] = "ccw"
+    report_paper: bool = True
+    screen_candidates: int = 96
+    screen_rings: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+    screen_ring_points: int = 8
+    screen_targets: int = 24
+    screen_stride: int = 6
+    finalists: int = 4
+    local_step_m: float | None = None
+    local_tolerance_m: float = 4.0
+    local_max_polls: int = 8
+    local_stride: int = 3
+    local_finalists: int = 2
+    paper_step_m: float = 10.0
+    paper_batch: int = 2
+    paper_max_steps: int = 40
+
+    def __post_init__(self) -> None:
+        if self.samples < 3:
+            raise InputError(f"loiter samples must be at least 3, got {self.samples}")
+        if self.method not in ("optimised", "paper"):
+            raise InputError(f"loiter method must be 'optimised' or 'paper', got {self.method!r}")
+        if self.direction not in ("ccw", "cw"):
+            raise InputError(f"loiter direction must be 'ccw' or 'cw', got {self.direction!r}")
+        if self.flight_margin_m is not None and not (np.isfinite(self.flight_margin_m) and self.flight_margin_m >= 0):
+            raise InputError(f"loiter flight_margin_m must be a non-negative number, got {self.flight_margin_m!r}")
+        for name in ("screen_stride", "finalists", "paper_batch", "local_max_polls", "screen_targets", "local_stride"):
+            if getattr(self, name) < 1:
+                raise InputError(f"loiter {name} must be at least 1, got {getattr(self, name)}")
+        for name in ("paper_step_m", "local_tolerance_m"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"loiter {name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TransitionSettings:
+    """Settings of the transition (``planner.transition`` in the config).
+
+    Attributes
+    ----------
+    method : "dubins" or "tree"
+    speed_m_s : float or None
+        Flight speed of the transition; ``None`` keeps the vehicle's speed.
+        Either way it is clipped into the airframe's speed range.
+    sample_period_s : float
+        Spacing of the output states.
+    on_circle_tolerance_m, on_circle_tolerance_rad : float
+        How close to the circle and its tangent counts as already on it.
+    tree_branches : int
+        ``n_s``, odd, >= 3.
+    tree_step_s : float
+        ``dt``.
+    tree_horizon : int
+        ``N``; the tree has ``sum_{k=1..N} n_s^k`` nodes.
+    tree_alpha : float
+        Direction weight of eq. (17).
+    tree_cost : "min_node" or "path_sum"
+        Which branch a decision flies: towards the single cheapest node of the
+        tree (default; on 1,000 random starts it joins about 25% sooner), or
+        the first step of the root-to-leaf path of least summed point cost
+        (the "minimum weighted path length" read literally).
+    tree_tolerance : float
+        Stop when ``||c||`` (eq. 16) at the aircraft is at most this.
+    tree_max_time_s : float
+        Give up (``converged=False``) after this long.
+    """
+
+    method: Method = "dubins"
+    speed_m_s: float | None = None
+    sample_period_s: float = 1.0
+    on_circle_tolerance_m: float = 2.0
+    on_circle_tolerance_rad: float = math.radians(2.0)
+    tree_branches: int = 3
+    tree_step_s: float = 1.0
+    tree_horizon: int = 10
+    tree_alpha: float = 10.0
+    tree_cost: TreeCost = "min_node"
+    tree_tolerance: float = 0.05
+    tree_max_time_s: float = 600.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AssignmentSettings:
+    """Settings of the assignment (``planner.assignment`` in the config).
+
+    Attributes
+    ----------
+    hysteresis_s : float, s
+        Total transition time a re-assignment must save before a vehicle is
+        moved off the group continuing its previous one.
+    min_overlap : float
+        Smallest Jaccard overlap (0..1) of target ids for a new group to count
+        as continuing a vehicle's previous group.
+    phase_tolerance_rad : float, rad
+        Phase error accepted for vehicles sharing a circle before a warning.
+    """
+
+    hysteresis_s: float = 30.0
+    min_overlap: float = 0.3
+    phase_tolerance_rad: float = math.radians(5.0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Landing:
+    """Where PX4's landing sequence lands (ENU m about the origin).
+
+    Attributes
+    ----------
+    position_m : (float, float), ENU m
+        Touchdown point.
+    approach_m : (float, float), ENU m
+        Approach waypoint flown before ``NAV_LAND``.
+    approach_alt_m : float, m above home
+    """
+
+    position_m: tuple[float, float] = (0.0, 0.0)
+    approach_m: tuple[float, float] = (-600.0, 0.0)
+    approach_alt_m: float = 60.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionSettings:
+    """Settings of the mission builder (``planner.missions`` in the config).
+
+    Attributes
+    ----------
+    l1_period_s, l1_damping : float
+        ArduPlane's ``NAVL1_PERIOD`` and ``NAVL1_DAMPING``, for the spacing rule.
+    straight_tolerance_rad : float
+        Heading change below which a waypoint on a straight run is dropped.
+    acceptance_radius_m : float
+        ``param2`` of the waypoints (0: the autopilot's default).
+    """
+
+    l1_period_s: float = 17.0
+    l1_damping: float = 0.75
+    straight_tolerance_rad: float = math.radians(1.0)
+    acceptance_radius_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PlannerSettings:
+    """Planner settings (``planner:`` in the config).
+
+    Attributes
+    ----------
+    groups : int
+        Target groups wanted (normally the number of aircraft).
+    regroup_period_s : float
+        Re-planning period (the paper: 60 s).
+    seed : int
+        Seed of the planner's randomness.
+    flavour : "ardupilot" or "px4"
+        Mission flavour for vehicles whose autopilot is not known from telemetry.
+    """
+
+    groups: int
+    regroup_period_s: float
+    seed: int = 0
+    flavour: Flavour = "ardupilot"
+    grouping: GroupingSettings = field(default_factory=GroupingSettings)
+    loiter: LoiterSettings = field(default_factory=LoiterSettings)
+    transition: TransitionSettings = field(default_factory=TransitionSettings)
+    assignment: AssignmentSettings = field(default_factory=AssignmentSettings)
+    missions: MissionSettings = field(default_factory=MissionSettings)
+    landing: Landing = field(default_factory=Landing)

@@ -1,0 +1,199 @@
+"""The whole planning pipeline: plan JSON contract, invariants across stages, edge cases."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from gcs_planner.cli import main
+from gcs_planner.config import load_scenario, scenario_from_mapping
+from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from gcs_planner.planning.loiter import circle_visibility
+from gcs_planner.planning.pipeline import PlanningContext, build_plan
+from gcs_planner.plan_json import plan_to_json
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "configs" / "paper.yaml"
+
+
+@pytest.fixture(scope="module")
+def paper():
+    s = load_scenario(PAPER)
+    ctx = PlanningContext.from_scenario(s)
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0, context=ctx)
+    return s, ctx, plan
+
+
+def test_plan_json_has_every_stage(paper, tmp_path: Path) -> None:
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(PAPER), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for key in ("groups", "modularity", "circles", "assignments", "transitions", "missions", "timing_ms"):
+        assert key in doc
+    assert set(doc["timing_ms"]) >= {"grouping", "circles", "assignment", "transitions", "total"}
+    c = doc["circles"][0]
+    assert set(c) >= {"group", "center_m", "radius_m", "altitude_m", "direction", "visibility", "visibility_centroid", "visibility_paper"}
+    assert c["radius_m"] == 200 and c["altitude_m"] == 100 and c["direction"] in ("cw", "ccw")
+    assert sorted(a["vehicle"] for a in doc["assignments"]) == [1, 2, 3]
+    assert sorted(a["group"] for a in doc["assignments"]) == [0, 1, 2]
+    t = doc["transitions"][0]
+    assert set(t) >= {"vehicle", "method", "join_time_s", "states"} and t["method"] == "dubins"
+    assert all(len(row) == 5 for row in t["states"])
+    item = doc["missions"][0]["items"][1]
+    assert set(item) >= {"seq", "frame", "command", "param1", "param2", "param3", "param4", "x", "y", "z", "autocontinue"}
+
+
+def test_circle_invariants_and_recomputable_visibility(paper) -> None:
+    s, ctx, plan = paper
+    flight = s.area.grown(s.airframe.turn_radius_min_m)
+    for c, g in zip(plan.circles, plan.grouping.groups, strict=True):
+        assert c.group == g.id
+        assert c.radius_m == s.airframe.turn_radius_min_m and c.altitude_m == s.airframe.altitude_m
+        assert flight.contains(np.array([c.center_m]))[0]
+        assert 0.0 <= c.visibility <= 1.0
+        assert c.visibility >= c.visibility_centroid - 1e-12
+        members = plan.tracks.positions_m[list(g.members)]
+        v = circle_visibility(np.array([c.center_m]), members, los=ctx.los, airframe=s.airframe, camera=s.camera, samples=72)
+        assert float(v[0]) == pytest.approx(c.visibility, abs=1e-9)
+
+
+def test_transitions_respect_the_airframe(paper) -> None:
+    s, _, plan = paper
+    a = s.airframe
+    for tr in plan.transitions:
+        st = tr.states
+        assert st[0, 0] == 0.0 and np.all(np.diff(st[:, 0]) > 0)
+        assert np.all(st[:, 4] >= a.speed_min_m_s - 1e-9) and np.all(st[:, 4] <= a.speed_max_m_s + 1e-9)
+        dt = np.diff(st[:, 0])
+        turn = np.abs(np.diff(st[:, 3]))
+        dist = st[:-1, 4] * dt
+        assert np.all(turn <= dist / a.turn_radius_min_m + 1e-6)  # curvature <= 1 / r_min
+        # the path ends on the assigned circle, tangent, in its direction
+        circle = next(c for c in plan.circles if c.group == plan.assignment.by_vehicle()[tr.vehicle_id].group_id)
+        end = st[-1]
+        r = math.hypot(end[1] - circle.center_m[0], end[2] - circle.center_m[1])
+        assert r == pytest.approx(circle.radius_m, rel=0.02)
+
+
+def test_missions_end_in_an_unlimited_loiter(paper) -> None:
+    s, _, plan = paper
+    by_vehicle = plan.assignment.by_vehicle()
+    for vid, items in plan.missions.items():
+        assert [it.seq for it in items] == list(range(len(items)))
+        assert items[0].command == MAV_CMD_NAV_WAYPOINT  # ArduPilot home placeholder
+        loiter = items[-1]
+        assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM and loiter.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        circle = next(c for c in plan.circles if c.group == by_vehicle[vid].group_id)
+        assert loiter.param3 == pytest.approx(circle.radius_m if circle.direction == "cw" else -circle.radius_m)
+        assert loiter.z == pytest.approx(circle.altitude_m)
+        assert all(it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT for it in items[1:])
+
+
+def _doc() -> dict:
+    return yaml.safe_load(PAPER.read_text())
+
+
+def test_zero_targets_loiter_over_the_area_centre() -> None:
+    doc = _doc()
+    doc["targets_random"] = None
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert plan.grouping.groups == ()
+    assert len(plan.circles) == 1 and plan.circles[0].center_m == s.area.center_m
+    assert len(plan.missions) == 3
+    assert {a.group_id for a in plan.assignment.assignments} == {-1}
+    out = plan_to_json(plan, s)
+    assert any("no targets" in w for w in out["warnings"])
+    json.dumps(out, allow_nan=False)
+
+
+def test_more_groups_than_vehicles_plans_one_group_per_vehicle() -> None:
+    doc = _doc()
+    doc["vehicles"] = doc["vehicles"][:2]
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert len(plan.grouping.groups) == 2
+    assert any("only 2 vehicle(s)" in w for w in plan.warnings)
+    assert len({a.group_id for a in plan.assignment.assignments}) == 2
+
+
+def test_no_vehicles_still_plans_groups_and_circles() -> None:
+    doc = _doc()
+    doc["vehicles"] = []
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert len(plan.circles) == 3 and plan.assignment is None and plan.missions == {}
+
+
+def test_paper_preset_switches_every_method() -> None:
+    doc = _doc()
+    doc["planner"]["preset"] = "paper"
+    doc["planner"]["grouping"] = {}
+    s = scenario_from_mapping(doc, source="test")
+    assert s.planner.grouping.refine is False
+    assert s.planner.loiter.method == "paper"
+    assert s.planner.transition.method == "tree"
+    assert s.camera.boresight == "centroid"
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert {t.method for t in plan.transitions} == {"tree"}
+    # an explicit key beats the preset
+    doc["planner"]["transition"] = {"method": "dubins"}
+    assert scenario_from_mapping(doc, source="test").planner.transition.method == "dubins"
+
+
+def test_px4_flavour_appends_a_landing() -> None:
+    doc = _doc()
+    doc["planner"]["missions"] = {"flavour": "px4", "landing": {"position_m": [0, 0], "approach_m": [-600, 0]}}
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    from gcs_planner.mav_enums import MAV_CMD_DO_LAND_START, MAV_CMD_NAV_LAND
+
+    for items in plan.missions.values():
+        cmds = [it.command for it in items]
+        assert cmds[0] != MAV_CMD_NAV_LOITER_UNLIM and MAV_CMD_NAV_LOITER_UNLIM in cmds
+        assert cmds[-3:][0] == MAV_CMD_DO_LAND_START and cmds[-1] == MAV_CMD_NAV_LAND
+        assert cmds.index(MAV_CMD_NAV_LOITER_UNLIM) < cmds.index(MAV_CMD_DO_LAND_START)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (("planner", "transition", "method"), "rrt", "planner.transition.method:"),
+        (("planner", "transition", "tree", "branches"), 4, "planner.transition.tree.branches: 4 must be odd"),
+        (("planner", "loiter", "samples"), 2, "planner.loiter.samples: 2 must be at least 3"),
+        (("camera", "boresight"), "sky", "camera.boresight:"),
+        (("planner", "missions", "flavour"), "inav", "planner.missions.flavour:"),
+    ],
+)
+def test_bad_planner_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str], path: tuple, value: object, message: str) -> None:
+    doc = _doc()
+    node = doc
+    for key in path[:-1]:
+        node = node.setdefault(key, {})
+    node[path[-1]] = value
+    cfg = tmp_path / "x.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    assert main(["plan", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_exports_from_the_cli(tmp_path: Path) -> None:
+    from pymavlink import mavwp
+
+    assert main(["plan", str(PAPER), "--qgc-plan", str(tmp_path / "qgc"), "--wpl", str(tmp_path / "wpl"),
+                 "--geojson", str(tmp_path / "scene.geojson"), "--plot", str(tmp_path / "scene.png")]) == 0
+    plans = sorted((tmp_path / "qgc").glob("*.plan"))
+    assert len(plans) == 3 and json.loads(plans[0].read_text())["fileType"] == "Plan"
+    wpls = sorted((tmp_path / "wpl").glob("*.waypoints"))
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(wpls[0])) > 2
+    assert loader.wp(loader.count() - 1).command == MAV_CMD_NAV_LOITER_UNLIM
+    gj = json.loads((tmp_path / "scene.geojson").read_text())
+    assert gj["type"] == "FeatureCollection" and len(gj["features"]) > 200
+    assert (tmp_path / "scene.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
