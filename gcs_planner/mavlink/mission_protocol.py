@@ -43,8 +43,8 @@ __all__ = [
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 from .link import Link, MavMessage, mavlink2
 
@@ -148,21 +148,38 @@ def mission_result_name(code: int) -> str:
     return entry.name if entry is not None else f"MAV_MISSION_RESULT({code})"
 
 
-@dataclass(slots=True)
 class _Machine:
-    """Shared bookkeeping: the vehicle addressed, the timer and the result."""
+    """Shared bookkeeping: the vehicle addressed, the timer, dispatch and the result."""
 
-    target_system: int
-    target_component: int
-    own_system: int
-    mission_type: int
-    policy: RetryPolicy
-    result: MissionResult | None = None
-    _deadline: float = 0.0
-    _attempts: int = 0
-    _resends: int = 0
-    _last: list[MavMessage] = field(default_factory=list)
-    _t0: float = 0.0
+    _HANDLERS: dict[str, Callable[[Any, MavMessage, float], list[MavMessage]]] = {}
+
+    def __init__(
+        self,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        own_system: int = 255,
+        mission_type: int = 0,
+        policy: RetryPolicy = RetryPolicy(),
+    ) -> None:
+        self.target_system = target_system
+        self.target_component = target_component
+        self.own_system = own_system
+        self.mission_type = mission_type
+        self.policy = policy
+        self.result: MissionResult | None = None
+        self._deadline = 0.0
+        self._attempts = 0
+        self._resends = 0
+        self._last: list[MavMessage] = []
+        self._t0 = 0.0
+
+    def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
+        """Consume one message; returns what to send in reply."""
+        if self.done or not self._from_vehicle(msg):
+            return []
+        handler = self._HANDLERS.get(msg.get_type())
+        return handler(self, msg, now_s) if handler else []
 
     @property
     def done(self) -> bool:
@@ -233,7 +250,13 @@ class UploadMachine(_Machine):
         mission_type: int = 0,
         policy: RetryPolicy = RetryPolicy(),
     ) -> None:
-        super().__init__(target_system, target_component, own_system, mission_type, policy)
+        super().__init__(
+            target_system=target_system,
+            target_component=target_component,
+            own_system=own_system,
+            mission_type=mission_type,
+            policy=policy,
+        )
         for i, it in enumerate(items):
             if it.seq != i:
                 raise ValueError(f"mission item {i} has seq {it.seq}")
@@ -247,12 +270,6 @@ class UploadMachine(_Machine):
             self.target_system, self.target_component, len(self.items), self.mission_type
         )
         return self._arm(now_s, [count])
-
-    def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
-        if self.done or not self._from_vehicle(msg):
-            return []
-        handler = self._HANDLERS.get(msg.get_type())
-        return handler(self, msg, now_s) if handler else []
 
     def _on_request(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         seq = int(msg.seq)
@@ -314,28 +331,14 @@ class UploadMachine(_Machine):
 class DownloadMachine(_Machine):
     """Download a mission: MISSION_REQUEST_LIST, MISSION_COUNT, one request per item."""
 
-    def __init__(
-        self,
-        *,
-        target_system: int,
-        target_component: int = 1,
-        own_system: int = 255,
-        mission_type: int = 0,
-        policy: RetryPolicy = RetryPolicy(),
-    ) -> None:
-        super().__init__(target_system, target_component, own_system, mission_type, policy)
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
         self.count: int | None = None
         self.received: dict[int, WireItem] = {}
 
     def start(self, now_s: float) -> list[MavMessage]:
         self._t0 = now_s
         return self._arm(now_s, [MAV.MAVLink_mission_request_list_message(self.target_system, self.target_component, self.mission_type)])
-
-    def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
-        if self.done or not self._from_vehicle(msg):
-            return []
-        handler = self._HANDLERS.get(msg.get_type())
-        return handler(self, msg, now_s) if handler else []
 
     def _request(self, seq: int) -> MavMessage:
         return MAV.MAVLink_mission_request_int_message(self.target_system, self.target_component, seq, self.mission_type)
@@ -377,28 +380,17 @@ class DownloadMachine(_Machine):
 class ClearMachine(_Machine):
     """Clear a mission: MISSION_CLEAR_ALL until MISSION_ACK."""
 
-    def __init__(
-        self,
-        *,
-        target_system: int,
-        target_component: int = 1,
-        own_system: int = 255,
-        mission_type: int = 0,
-        policy: RetryPolicy = RetryPolicy(),
-    ) -> None:
-        super().__init__(target_system, target_component, own_system, mission_type, policy)
-
     def start(self, now_s: float) -> list[MavMessage]:
         self._t0 = now_s
         return self._arm(now_s, [MAV.MAVLink_mission_clear_all_message(self.target_system, self.target_component, self.mission_type)])
 
-    def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
-        if self.done or not self._from_vehicle(msg) or msg.get_type() != "MISSION_ACK":
-            return []
+    def _on_ack(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         code = int(msg.type)
         ok = code == ACCEPTED
         self._finish(now_s, ok=ok, ack=code, reason="accepted" if ok else f"rejected: {mission_result_name(code)}")
         return []
+
+    _HANDLERS = {"MISSION_ACK": _on_ack}
 
 
 def _wire_item(msg: MavMessage) -> WireItem:
