@@ -40,6 +40,7 @@ from .settings import (
     TransitionSettings,
 )
 from .city_io import load_mesh_file
+from .sitl_settings import SitlModel, settings_from_model
 from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
 # --------------------------------------------------------------------------- schema
@@ -243,6 +244,7 @@ class ConfigModel(_Section):
     targets: list[TargetModel] = []
     targets_random: RandomTargetsModel | None = None
     planner: PlannerModel
+    sitl: SitlModel = SitlModel()
 
     @model_validator(mode="after")
     def _envelope(self) -> ConfigModel:
@@ -594,6 +596,7 @@ def _build(
         warnings=tuple(warnings),
         city_mesh=mesh,
         line_of_sight_backend=cfg.planner.line_of_sight,
+        sitl=settings_from_model(cfg.sitl),
     )
 
 

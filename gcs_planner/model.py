@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from .settings import PlannerSettings
+from .sitl_settings import SitlSettings
 
 if TYPE_CHECKING:  # the plan's later stages are defined by the modules that compute them
     import trimesh
@@ -287,6 +288,7 @@ class Scenario:
     warnings: tuple[str, ...] = ()
     city_mesh: trimesh.Trimesh | None = None
     line_of_sight_backend: str = "auto"
+    sitl: SitlSettings = field(default_factory=SitlSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

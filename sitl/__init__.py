@@ -1,1 +1,16 @@
-"""Built-in fixed-wing SITL that speaks MAVLink like ArduPlane (later issues)."""
+"""Built-in fixed-wing SITL that speaks MAVLink like ArduPlane (``gcs-sitl``).
+
+Modules: :mod:`~sitl.dynamics` (point-mass fleet), :mod:`~sitl.guidance`
+(L1 waypoint and loiter, altitude hold), :mod:`~sitl.autopilot` (modes,
+arming, mission executor), :mod:`~sitl.mission` and
+:mod:`~sitl.mission_server` (mission storage and protocol),
+:mod:`~sitl.server` (one vehicle's MAVLink endpoint), :mod:`~sitl.params`,
+:mod:`~sitl.world` (targets), :mod:`~sitl.gmti` (detections and the JSON-lines
+feed), :mod:`~sitl.clock`, :mod:`~sitl.sim` (the whole simulation and ground
+truth), :mod:`~sitl.endpoints` (sockets), :mod:`~sitl.cli` and
+:mod:`~sitl.testing` (a lock-step ground station for tests).
+"""
+
+from .sim import GroundTruth, Simulation, run
+
+__all__ = ["GroundTruth", "Simulation", "run"]

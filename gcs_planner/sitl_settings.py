@@ -1,0 +1,163 @@
+"""The config's ``sitl:`` section: settings of the built-in simulator.
+
+Every key has a default, so a config without ``sitl:`` runs the paper's
+set-up: aircraft airborne at their configured position, heading and speed,
+50 Hz, no wind, evasive targets, a 1 Hz GMTI feed with 5 m noise.
+
+Example::
+
+    sitl:
+      start: airborne            # airborne | ground
+      rate_hz: 50                # dynamics step (>= 50)
+      nav_rate_hz: 10            # guidance update, as ArduPlane's navigation loop
+      initial_mode: null         # a mode name; default LOITER airborne, MANUAL on the ground
+      gps_fix_delay_s: 0         # ArduPlane SITL takes about 20 s
+      mission_request_int: false # true: request items with MISSION_REQUEST_INT (PX4-like)
+      seed: 0
+      wind: {speed_m_s: 0, from_heading_deg: 0}
+      targets: {evasion: hide, speed_max_m_s: 20, update_hz: 10, hide_search_m: 200, hide_hold_s: 30}
+      gmti: {rate_hz: 1, sigma_m: 5, sigma_v_m_s: 0.5, pd: 0.9, clutter_per_scan: 2,
+             id_renew_prob: 0.005, drop_after_misses: 3}
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "GmtiModel",
+    "GmtiSettings",
+    "SitlModel",
+    "SitlSettings",
+    "TargetsModel",
+    "TargetSettings",
+    "WindModel",
+    "settings_from_model",
+]
+
+from dataclasses import dataclass, field
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
+
+_PosReal = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
+_NonNeg = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+_Prob = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)]
+
+ModeName = Literal["MANUAL", "CIRCLE", "STABILIZE", "FBWA", "FBWB", "CRUISE", "AUTO", "RTL", "LOITER", "TAKEOFF", "GUIDED"]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class WindModel(_Section):
+    speed_m_s: _NonNeg = 0.0
+    from_heading_deg: Annotated[float, Field(allow_inf_nan=False, ge=0, le=360)] = 0.0
+
+
+class TargetsModel(_Section):
+    evasion: Literal["none", "hide"] = "hide"
+    speed_max_m_s: _NonNeg = 20.0
+    update_hz: _PosReal = 10.0
+    hide_search_m: _PosReal = 200.0
+    hide_hold_s: _NonNeg = 30.0
+
+
+class GmtiModel(_Section):
+    rate_hz: _PosReal = 1.0
+    sigma_m: _NonNeg = 5.0
+    sigma_v_m_s: _NonNeg = 0.5
+    pd: _Prob = 0.9
+    clutter_per_scan: _NonNeg = 2.0
+    id_renew_prob: _Prob = 0.005
+    drop_after_misses: Annotated[int, Field(ge=1)] = 3
+
+
+class SitlModel(_Section):
+    """Schema of the ``sitl:`` section (every key optional)."""
+
+    start: Literal["airborne", "ground"] = "airborne"
+    rate_hz: Annotated[float, Field(allow_inf_nan=False, ge=50, le=1000)] = 50.0
+    nav_rate_hz: Annotated[float, Field(allow_inf_nan=False, gt=0, le=1000)] = 10.0
+    initial_mode: ModeName | None = None
+    gps_fix_delay_s: _NonNeg = 0.0
+    mission_request_int: StrictBool = False
+    seed: int = 0
+    wind: WindModel = WindModel()
+    targets: TargetsModel = TargetsModel()
+    gmti: GmtiModel = GmtiModel()
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TargetSettings:
+    """Ground-target motion (see :mod:`sitl.world`)."""
+
+    evasion: Literal["none", "hide"] = "hide"
+    speed_max_m_s: float = 20.0
+    update_hz: float = 10.0
+    hide_search_m: float = 200.0
+    hide_hold_s: float = 30.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GmtiSettings:
+    """GMTI sensor emulation (see :mod:`sitl.gmti`)."""
+
+    rate_hz: float = 1.0
+    sigma_m: float = 5.0
+    sigma_v_m_s: float = 0.5
+    pd: float = 0.9
+    clutter_per_scan: float = 2.0
+    id_renew_prob: float = 0.005
+    drop_after_misses: int = 3
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SitlSettings:
+    """Validated simulator settings.
+
+    Attributes
+    ----------
+    start : "airborne" or "ground"
+    rate_hz : float
+        Dynamics step rate of simulated time.
+    nav_rate_hz : float
+        Guidance update rate.
+    initial_mode : str or None
+    gps_fix_delay_s : float
+        Simulated seconds until the GPS fix.
+    mission_request_int : bool
+    seed : int
+        Seeds the world and the GMTI noise.
+    wind_speed_m_s, wind_from_heading_deg : float
+    targets : TargetSettings
+    gmti : GmtiSettings
+    """
+
+    start: Literal["airborne", "ground"] = "airborne"
+    rate_hz: float = 50.0
+    nav_rate_hz: float = 10.0
+    initial_mode: str | None = None
+    gps_fix_delay_s: float = 0.0
+    mission_request_int: bool = False
+    seed: int = 0
+    wind_speed_m_s: float = 0.0
+    wind_from_heading_deg: float = 0.0
+    targets: TargetSettings = field(default_factory=TargetSettings)
+    gmti: GmtiSettings = field(default_factory=GmtiSettings)
+
+
+def settings_from_model(model: SitlModel) -> SitlSettings:
+    """The frozen settings of a validated ``sitl:`` section."""
+    return SitlSettings(
+        start=model.start,
+        rate_hz=model.rate_hz,
+        nav_rate_hz=min(model.nav_rate_hz, model.rate_hz),
+        initial_mode=model.initial_mode,
+        gps_fix_delay_s=model.gps_fix_delay_s,
+        mission_request_int=model.mission_request_int,
+        seed=model.seed,
+        wind_speed_m_s=model.wind.speed_m_s,
+        wind_from_heading_deg=model.wind.from_heading_deg,
+        targets=TargetSettings(**model.targets.model_dump()),
+        gmti=GmtiSettings(**model.gmti.model_dump()),
+    )

@@ -1,0 +1,130 @@
+"""``gcs-sitl``: run the built-in fixed-wing SITL.
+
+    gcs-sitl CONFIG.yaml --out udp:127.0.0.1:14550 --tracks-out udp:127.0.0.1:5005
+             [--listen udpin:0.0.0.0:14560] [--listen tcpin:0.0.0.0:5760]
+             [--layout per-vehicle|shared] [--speedup 10] [--vehicles N]
+
+On a terminal a live status line per vehicle (mode, position, airspeed,
+current mission item); otherwise a log line per vehicle every 10 simulated
+seconds.  Ctrl-C (or SIGTERM) stops it cleanly with exit status 0; a bad
+config or an unusable port exits 2 with a one-line message.
+"""
+
+from __future__ import annotations
+
+__all__ = ["build_parser", "main"]
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+
+from gcs_planner.errors import GcsPlannerError
+from gcs_planner.sitl_settings import SitlSettings
+
+_log = logging.getLogger("gcs-sitl")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gcs-sitl", description="Built-in fixed-wing SITL speaking MAVLink like ArduPlane.")
+    p.add_argument("config", help="scenario YAML (vehicles, airframe, area, city, targets)")
+    p.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT", help="send MAVLink to a ground station (repeatable)")
+    p.add_argument("--listen", action="append", default=[], metavar="udpin:HOST:PORT|tcpin:HOST:PORT", help="listen for ground stations (repeatable)")
+    p.add_argument("--layout", choices=("per-vehicle", "shared"), default="per-vehicle", help="ports PORT+10*i per vehicle (default) or one port for all")
+    p.add_argument("--tracks-out", action="append", default=[], metavar="udp:HOST:PORT|file:PATH", help="GMTI JSON-lines feed (repeatable)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument("--vehicles", type=int, default=None, help="number of aircraft (default: the config's)")
+    p.add_argument("--start", choices=("airborne", "ground"), default=None, help="override sitl.start")
+    p.add_argument("--seed", type=int, default=None, help="override sitl.seed")
+    p.add_argument("--no-world", action="store_true", help="no targets, no GMTI feed")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def _status_rows(sim: object) -> list[str]:
+    from .autopilot import MODE_NAMES
+
+    rows = []
+    s = sim.state  # type: ignore[attr-defined]
+    for i, ap in enumerate(sim.autopilots):  # type: ignore[attr-defined]
+        rows.append(
+            f"sysid {sim.vehicles[i].sysid:3d}  {MODE_NAMES.get(ap.mode, ap.mode):8s} {'ARMED' if ap.armed else 'disarmed':8s} "  # type: ignore[attr-defined]
+            f"x {s.x_m[i]:8.1f} y {s.y_m[i]:8.1f} alt {s.alt_m[i]:6.1f} m  air {s.airspeed_m_s[i]:5.1f} m/s  "
+            f"item {ap.current}/{len(ap.items)}"
+        )
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        print("gcs-sitl: --speedup must be a positive number", file=sys.stderr)
+        return 2
+    try:
+        from gcs_planner.config import load_scenario
+
+        from .endpoints import open_endpoints
+        from .gmti import open_feed
+        from .sim import Simulation, run
+
+        scenario = load_scenario(args.config)
+        settings: SitlSettings = scenario.sitl
+        overrides = {}
+        if args.start:
+            overrides["start"] = args.start
+        if args.seed is not None:
+            overrides["seed"] = args.seed
+        if overrides:
+            from dataclasses import replace
+
+            settings = replace(settings, **overrides)
+        if args.vehicles is not None and args.vehicles < 1:
+            raise GcsPlannerError("--vehicles must be at least 1")
+        sim = Simulation(scenario, settings, vehicles=args.vehicles, world=not args.no_world, speedup=args.speedup)
+        opened = open_endpoints(sim, outs=args.out, listens=args.listen, layout=args.layout)
+        for spec in args.tracks_out:
+            sim.add_feed(open_feed(spec))
+    except GcsPlannerError as exc:
+        print(f"gcs-sitl: {exc}", file=sys.stderr)
+        return 2
+    for c in opened:
+        _log.info("MAVLink endpoint %s", c)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())  # also when started with SIGINT ignored (a background job)
+    tty = sys.stdout.isatty()
+    live = None
+    if tty:
+        from rich.live import Live
+        from rich.text import Text
+
+        live = Live(Text(""), refresh_per_second=4, transient=False)
+        live.start()
+
+    def report(s: Simulation) -> None:
+        rows = _status_rows(s)
+        if live is not None:
+            from rich.text import Text
+
+            live.update(Text(f"t = {s.now_s:8.1f} s  (x{args.speedup:g})\n" + "\n".join(rows)))
+        elif int(s.now_s) % 10 == 0:
+            for r in rows:
+                print(f"t={s.now_s:.0f}s {r}", flush=True)
+
+    try:
+        run(sim, speedup=args.speedup, stop=stop, on_second=report)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if live is not None:
+            live.stop()
+        sim.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

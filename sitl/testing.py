@@ -1,0 +1,115 @@
+"""A minimal lock-step ground station for tests of the SITL.
+
+It drives a :class:`~sitl.sim.Simulation` and a link to it in one thread:
+every wait steps the simulation, so tests are deterministic and fast.  This
+is a test helper, not the project's mission client (that lives in
+``gcs_planner.mavlink``).
+"""
+
+from __future__ import annotations
+
+__all__ = ["LockstepGcs", "loiter_mission"]
+
+from collections.abc import Callable, Sequence
+
+from gcs_planner.geo import enu_to_geodetic
+from gcs_planner.mavlink.link import Link, MavMessage
+from gcs_planner.mavlink.link import mavlink2 as _m
+from gcs_planner.model import Origin
+
+from .sim import Simulation
+
+
+class LockstepGcs:
+    """Send, and wait for replies while stepping the simulation.
+
+    Parameters
+    ----------
+    sim : Simulation
+    link : Link
+        The ground-station end.
+    target_system : int
+    """
+
+    def __init__(self, sim: Simulation, link: Link, target_system: int = 1) -> None:
+        self.sim = sim
+        self.link = link
+        self.target = target_system
+        self.received: list[MavMessage] = []
+
+    def send(self, msg: MavMessage) -> None:
+        self.link.send(msg)
+
+    def wait(self, predicate: Callable[[MavMessage], bool], timeout_s: float = 5.0) -> MavMessage | None:
+        """Step until a message from the target matches (None after ``timeout_s`` simulated)."""
+        end = self.sim.now_s + timeout_s
+        while True:
+            while (msg := self.link.recv(0.0)) is not None:
+                self.received.append(msg)
+                if msg.get_srcSystem() == self.target and predicate(msg):
+                    return msg
+            if self.sim.now_s >= end:
+                return None
+            self.sim.step()
+
+    def wait_type(self, name: str, timeout_s: float = 5.0) -> MavMessage | None:
+        return self.wait(lambda m: m.get_type() == name, timeout_s)
+
+    def command_long(self, command: int, *params: float) -> int | None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(_m.MAVLink_command_long_message(self.target, 1, command, 0, *p))
+        ack = self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+        return None if ack is None else ack.result
+
+    def set_mode(self, custom_mode: int) -> int | None:
+        return self.command_long(_m.MAV_CMD_DO_SET_MODE, _m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+
+    def upload(self, items: Sequence[MavMessage], timeout_s: float = 10.0) -> int | None:
+        """Upload items (answering MISSION_REQUEST and _INT); the final MISSION_ACK type."""
+        self.send(_m.MAVLink_mission_count_message(self.target, 1, len(items), 0))
+        end = self.sim.now_s + timeout_s
+        while self.sim.now_s < end:
+            msg = self.wait(lambda m: m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"), end - self.sim.now_s)
+            if msg is None:
+                return None
+            if msg.get_type() == "MISSION_ACK":
+                return msg.type
+            self.send(items[msg.seq])
+        return None
+
+    def download(self, *, use_int: bool = True, timeout_s: float = 10.0) -> list[MavMessage] | None:
+        """Download the mission (home included)."""
+        self.send(_m.MAVLink_mission_request_list_message(self.target, 1, 0))
+        count = self.wait_type("MISSION_COUNT", timeout_s)
+        if count is None:
+            return None
+        out = []
+        req = _m.MAVLink_mission_request_int_message if use_int else _m.MAVLink_mission_request_message
+        want = "MISSION_ITEM_INT" if use_int else "MISSION_ITEM"
+        for seq in range(count.count):
+            self.send(req(self.target, 1, seq, 0))
+            item = self.wait(lambda m, seq=seq: m.get_type() == want and m.seq == seq, timeout_s)
+            if item is None:
+                return None
+            out.append(item)
+        self.send(_m.MAVLink_mission_ack_message(self.target, 1, 0, 0))
+        return out
+
+
+def loiter_mission(
+    origin: Origin, target_system: int, centre_m: tuple[float, float], radius_m: float, alt_m: float, *, waypoint_m: tuple[float, float] | None = None
+) -> list[MavMessage]:
+    """Home placeholder, an optional waypoint, then NAV_LOITER_UNLIM (frame 6, negative radius = CCW)."""
+
+    def ll(p: tuple[float, float]) -> tuple[int, int]:
+        lat, lon, _ = enu_to_geodetic(p[0], p[1], 0.0, lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
+        return round(float(lat) * 1e7), round(float(lon) * 1e7)
+
+    frame = _m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    items = [_m.MAVLink_mission_item_int_message(target_system, 1, 0, 0, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0)]
+    if waypoint_m is not None:
+        x, y = ll(waypoint_m)
+        items.append(_m.MAVLink_mission_item_int_message(target_system, 1, len(items), frame, 16, 0, 1, 0, 0, 0, 0, x, y, alt_m, 0))
+    x, y = ll(centre_m)
+    items.append(_m.MAVLink_mission_item_int_message(target_system, 1, len(items), frame, 17, 0, 1, 0, 0, radius_m, 0, x, y, alt_m, 0))
+    return items
