@@ -413,7 +413,7 @@ def _greedy_moves(state: _MoveState, max_rounds: int = 100_000) -> None:
         state.move(i, int(best_c[i]))
 
 
-def _kernighan_lin(state: _MoveState, *, max_passes: int = 2, patience: int = 10) -> None:
+def _kernighan_lin(state: _MoveState, *, max_passes: int = 1, patience: int = 10) -> None:
     """Newman's fine-tuning: move each vertex once per pass, best move first, even
     when it lowers Q; keep the best intermediate partition; repeat while it helps.
 
