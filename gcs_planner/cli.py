@@ -10,14 +10,19 @@ __all__ = ["main"]
 
 import argparse
 import json
+import logging
+import math
+import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rich.console import Console
+from rich.live import Live
 from rich.table import Table
 
 from . import __version__
@@ -27,6 +32,10 @@ from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, w
 from .model import Plan, Scenario
 from .plan_json import plan_to_json
 from .planning.pipeline import build_plan
+from .runtime import build_daemon
+from .terminal import setup_logging, status_table
+
+_DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -129,6 +138,21 @@ def _print_plan_summary(console: Console, doc: dict[str, Any], json_path: str | 
         console.print(f"plan written to {json_path}", highlight=False)
 
 
+def _add_run_options(p: argparse.ArgumentParser, *, required: bool) -> None:
+    p.add_argument("--connect", action="append", default=[], metavar="CONN", required=required,
+                   help="MAVLink link: udp:HOST:PORT (listen), udpin:, udpout:, tcp:HOST:PORT, tcpin:, or a serial "
+                   "device /dev/ttyUSB0,57600; repeat for one link per aircraft")
+    p.add_argument("--tracks", metavar="SRC", help="GMTI feed: udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or file:recorded.jsonl")
+    p.add_argument("--config", metavar="CONFIG.yaml", help="mission config (city, airframe, camera, planner)")
+    p.add_argument("--takeoff", action="store_true", help="arm aircraft found on the ground and take off (default: leave them alone)")
+    p.add_argument("--plan-out", metavar="DIR", help="write every plan's JSON into DIR")
+    p.add_argument("--tlog", metavar="FILE", help="record all MAVLink traffic as a telemetry log (MAVProxy, Mission Planner)")
+    p.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr instead of the live table")
+    p.add_argument("--sysid", type=int, help="our MAVLink system id (default link.sysid, 255)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gcs-planner",
@@ -147,6 +171,22 @@ def _build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--geojson", metavar="FILE", help="write buildings, targets, groups, circles and paths as GeoJSON")
     plan.add_argument("--plot", metavar="FILE.png", help="draw the scene (buildings, groups, circles, paths)")
     plan.set_defaults(func=_cmd_plan)
+
+    run = sub.add_parser("run", help="the ground station: track targets with real aircraft (same as the short form)")
+    _add_run_options(run, required=True)
+    run.set_defaults(func=_cmd_run)
+
+    demo = sub.add_parser("demo", help="the whole loop on this machine: built-in SITL + the ground station")
+    demo.add_argument("--config", default=str(_DEFAULT_CONFIG), metavar="CONFIG.yaml", help="default: configs/paper.yaml")
+    demo.add_argument("--minutes", type=float, default=10.0, help="simulated minutes (default 10)")
+    demo.add_argument("--speedup", type=float, default=20.0, help="simulated seconds per wall second (default 20)")
+    demo.add_argument("--out", default="demo-out", metavar="DIR", help="summary, plot and plans (default ./demo-out)")
+    demo.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr")
+    demo.add_argument("-v", "--verbose", action="count", default=0)
+    demo.set_defaults(func=_cmd_demo)
+
+    # the short form: gcs-planner --connect ... --tracks ... --config ...
+    _add_run_options(parser, required=False)
     return parser
 
 
@@ -155,8 +195,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
+        if getattr(args, "connect", None):
+            args.func = _cmd_run
+        else:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
     try:
         return int(args.func(args))
     except GcsPlannerError as exc:
@@ -166,6 +209,111 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return EXIT_OK
+
+
+def _stop_flag() -> tuple[threading.Event, Callable[[], None]]:
+    """SIGINT and SIGTERM set the flag; returns it and a restore function."""
+    stop = threading.Event()
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    for s in old:
+        signal.signal(s, handler)
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return stop, restore
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    if not args.config:
+        raise _CliError("--config CONFIG.yaml is required (the city, airframe, camera and planner settings)")
+    scenario = load_scenario(args.config)
+    live = sys.stdout.isatty() and not args.json_log
+    console = Console() if live else None
+    setup_logging(json_lines=args.json_log, console=console, verbose=args.verbose)
+    daemon = build_daemon(
+        scenario,
+        connect=args.connect,
+        tracks=args.tracks,
+        takeoff=args.takeoff,
+        plan_out=args.plan_out,
+        tlog=args.tlog,
+        sysid=args.sysid,
+    )
+    stop, restore = _stop_flag()
+    end = time.monotonic() + args.duration if args.duration else math.inf
+    log = logging.getLogger("gcs_planner.daemon")
+    log.info("ground station up: %d link(s), tracks from %s", len(daemon.fleet.links), args.tracks or "nowhere")
+    try:
+        if console is not None:
+            with Live(console=console, refresh_per_second=2, transient=False) as view:
+                def show() -> None:
+                    view.update(status_table(daemon.status(), tracks=len(daemon.table), plans=daemon.plans))
+
+                daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(0.5, show))
+        else:
+            def log_status() -> None:
+                for r in daemon.status():
+                    log.info("sys %d %s %s %s group %s last upload: %s", r.sysid, r.mode, "LOST" if r.lost else "ok",
+                             "no fix" if r.position_m is None else f"{r.position_m[0]:.0f},{r.position_m[1]:.0f},{r.position_m[2]:.0f}",
+                             r.group, r.last_upload or "-",
+                             extra={"fields": {"event": "status", "sysid": r.sysid, "mode": r.mode, "lost": r.lost,
+                                               "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload}})
+
+            daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(10.0, log_status))
+    finally:
+        daemon.shutdown()
+        daemon.fleet.close()
+        if daemon.source is not None:
+            daemon.source.close()
+        restore()
+    log.info("stopped: %s", json.dumps(daemon.summary()))
+    return EXIT_OK
+
+
+def _every(period_s: float, fn: Callable[[], None]) -> Callable[[], None]:
+    last = [-math.inf]
+
+    def tick() -> None:
+        now = time.monotonic()
+        if now - last[0] >= period_s:
+            last[0] = now
+            fn()
+
+    return tick
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo  # noqa: PLC0415  (starts the SITL: only needed here)
+
+    if not args.minutes > 0 or not args.speedup > 0:
+        raise _CliError("--minutes and --speedup must be positive")
+    scenario = load_scenario(args.config)
+    console = Console()
+    setup_logging(json_lines=args.json_log, console=None if args.json_log else console, verbose=args.verbose)
+    stop, restore = _stop_flag()
+    try:
+        result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out), should_stop=stop.is_set)
+    finally:
+        restore()
+    console.print(f"[bold]demo[/bold]: {result.sim_s / 60:.1f} simulated minutes in {result.wall_s:.0f} s, "
+                  f"{result.plans} plan(s), {result.uploads} upload(s)", highlight=False)
+    console.print(f"visible fraction (ground truth, camera model): mean {100 * result.mean_visible:.1f}%, "
+                  f"lowest {100 * result.min_visible:.1f}%, last minute {100 * result.last_minute_visible:.1f}%", highlight=False)
+    table = Table(show_header=True, header_style="bold")
+    for col in ("sysid", "path flown (km)", "final mode", "final E, N (m)", "distance to circle (m)"):
+        table.add_column(col, justify="right")
+    for v in result.vehicles:
+        table.add_row(str(v.sysid), f"{v.path_km:.1f}", v.mode, f"{v.final_m[0]:.0f}, {v.final_m[1]:.0f}",
+                      "-" if v.circle_distance_m is None else f"{v.circle_distance_m:+.0f}")
+    console.print(table)
+    console.print(f"wrote {result.plot} and {result.summary}", highlight=False)
+    return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

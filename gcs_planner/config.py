@@ -17,6 +17,7 @@ __all__ = [
 ]
 
 import difflib
+import ipaddress
 import json
 import math
 from collections.abc import Mapping
@@ -32,7 +33,10 @@ from .geo import geodetic_to_enu, heading_deg_to_course_rad
 from .model import Airframe, Area, Building, Camera, Origin, Scenario, Tracks, VehicleState
 from .settings import (
     AssignmentSettings,
+    DaemonSettings,
     GroupingSettings,
+    LinkSettings,
+    TrackSettings,
     Landing,
     LoiterSettings,
     MissionSettings,
@@ -231,6 +235,39 @@ class PlannerModel(_Section):
     missions: MissionsModel = MissionsModel()
 
 
+class LinkModel(_Section):
+    sysid: Annotated[int, Field(strict=True, ge=1, le=255)] = 255
+    heartbeat_timeout_s: PositiveReal = 5.0
+
+
+class TracksModel(_Section):
+    timeout_s: PositiveReal = 10.0
+    gate_m: PositiveReal = 30.0
+    allow: list[str] | None = None
+    max_datagram_bytes: Annotated[int, Field(strict=True, ge=64, le=65_507)] = 65_507
+    rate_limit_lines_s: PositiveReal = 20_000.0
+
+    @field_validator("allow")
+    @classmethod
+    def _networks(cls, v: list[str] | None) -> list[str] | None:
+        for entry in v or []:
+            try:
+                ipaddress.ip_network(entry, strict=False)
+            except ValueError:
+                raise ValueError(f"{entry!r} is not an IP address or network") from None
+        return v
+
+
+class DaemonModel(_Section):
+    verify_uploads: StrictBool = True
+    replan_track_change: NonNegReal = 0.3
+    replan_on_loss: StrictBool = True
+    circle_tolerance_m: NonNegReal = 15.0
+    upload_timeout_s: PositiveReal = 1.5
+    upload_retries: Annotated[int, Field(strict=True, ge=0, le=50)] = 5
+    upload_attempts: Annotated[int, Field(strict=True, ge=1, le=50)] = 4
+
+
 class ConfigModel(_Section):
     """The whole config file, as validated by pydantic (schema only)."""
 
@@ -245,6 +282,9 @@ class ConfigModel(_Section):
     targets_random: RandomTargetsModel | None = None
     planner: PlannerModel
     sitl: SitlModel = SitlModel()
+    link: LinkModel = LinkModel()
+    tracks: TracksModel = TracksModel()
+    daemon: DaemonModel = DaemonModel()
 
     @model_validator(mode="after")
     def _envelope(self) -> ConfigModel:
@@ -597,6 +637,15 @@ def _build(
         city_mesh=mesh,
         line_of_sight_backend=cfg.planner.line_of_sight,
         sitl=settings_from_model(cfg.sitl),
+        link=LinkSettings(sysid=cfg.link.sysid, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s),
+        tracks=TrackSettings(
+            timeout_s=cfg.tracks.timeout_s,
+            gate_m=cfg.tracks.gate_m,
+            allow=tuple(cfg.tracks.allow) if cfg.tracks.allow is not None else None,
+            max_datagram_bytes=cfg.tracks.max_datagram_bytes,
+            rate_limit_lines_s=cfg.tracks.rate_limit_lines_s,
+        ),
+        daemon=DaemonSettings(**cfg.daemon.model_dump()),
     )
 
 

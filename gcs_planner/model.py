@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from .settings import PlannerSettings
+from .settings import DaemonSettings, LinkSettings, PlannerSettings, TrackSettings
 from .sitl_settings import SitlSettings
 
 if TYPE_CHECKING:  # the plan's later stages are defined by the modules that compute them
@@ -289,6 +289,9 @@ class Scenario:
     city_mesh: trimesh.Trimesh | None = None
     line_of_sight_backend: str = "auto"
     sitl: SitlSettings = field(default_factory=SitlSettings)
+    link: LinkSettings = field(default_factory=LinkSettings)
+    tracks: TrackSettings = field(default_factory=TrackSettings)
+    daemon: DaemonSettings = field(default_factory=DaemonSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

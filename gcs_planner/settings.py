@@ -9,11 +9,14 @@ from __future__ import annotations
 
 __all__ = [
     "AssignmentSettings",
+    "DaemonSettings",
     "GroupingSettings",
+    "LinkSettings",
     "Landing",
     "LoiterSettings",
     "MissionSettings",
     "PlannerSettings",
+    "TrackSettings",
     "TransitionSettings",
 ]
 
@@ -276,3 +279,55 @@ class PlannerSettings:
     assignment: AssignmentSettings = field(default_factory=AssignmentSettings)
     missions: MissionSettings = field(default_factory=MissionSettings)
     landing: Landing = field(default_factory=Landing)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkSettings:
+    """The ground station's MAVLink identity (``link:`` in the config).
+
+    Attributes
+    ----------
+    sysid : int
+        Our system id (255, as MAVProxy and QGroundControl).
+    heartbeat_timeout_s : float
+        A vehicle silent this long is lost.
+    """
+
+    sysid: int = 255
+    heartbeat_timeout_s: float = 5.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TrackSettings:
+    """The GMTI feed (``tracks:`` in the config).
+
+    Attributes
+    ----------
+    timeout_s : float
+        Tracks not updated for this long are dropped.
+    gate_m : float
+        Gate for reports without a stable id.
+    allow : tuple of str or None
+        Sender addresses or networks accepted (None: any).
+    max_datagram_bytes : int
+    rate_limit_lines_s : float
+    """
+
+    timeout_s: float = 10.0
+    gate_m: float = 30.0
+    allow: tuple[str, ...] | None = None
+    max_datagram_bytes: int = 65_507
+    rate_limit_lines_s: float = 20_000.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DaemonSettings:
+    """The planning loop (``daemon:`` in the config); see :class:`gcs_planner.daemon.DaemonOptions`."""
+
+    verify_uploads: bool = True
+    replan_track_change: float = 0.3
+    replan_on_loss: bool = True
+    circle_tolerance_m: float = 15.0
+    upload_timeout_s: float = 1.5
+    upload_retries: int = 5
+    upload_attempts: int = 4

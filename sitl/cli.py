@@ -3,6 +3,11 @@
     gcs-sitl CONFIG.yaml --out udp:127.0.0.1:14550 --tracks-out udp:127.0.0.1:5005
              [--listen udpin:0.0.0.0:14560] [--listen tcpin:0.0.0.0:5760]
              [--layout per-vehicle|shared] [--speedup 10] [--vehicles N]
+             [--signing-key FILE]
+
+With ``--signing-key FILE`` (64 hex characters: the 32-byte MAVLink 2 key)
+every vehicle signs what it sends and rejects, and logs, unsigned commands,
+mode changes and mission uploads.
 
 On a terminal a live status line per vehicle (mode, position, airspeed,
 current mission item); otherwise a log line per vehicle every 10 simulated
@@ -33,13 +38,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="scenario YAML (vehicles, airframe, area, city, targets)")
     p.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT", help="send MAVLink to a ground station (repeatable)")
     p.add_argument("--listen", action="append", default=[], metavar="udpin:HOST:PORT|tcpin:HOST:PORT", help="listen for ground stations (repeatable)")
-    p.add_argument("--layout", choices=("per-vehicle", "shared"), default="per-vehicle", help="ports PORT+10*i per vehicle (default) or one port for all")
+    p.add_argument("--layout", choices=("per-vehicle", "shared"), default="shared",
+                   help="all vehicles on each port, told apart by sysid (default), or port PORT+10*i for vehicle i "
+                   "(like ArduPilot's -I instances)")
     p.add_argument("--tracks-out", action="append", default=[], metavar="udp:HOST:PORT|file:PATH", help="GMTI JSON-lines feed (repeatable)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
     p.add_argument("--vehicles", type=int, default=None, help="number of aircraft (default: the config's)")
     p.add_argument("--start", choices=("airborne", "ground"), default=None, help="override sitl.start")
     p.add_argument("--seed", type=int, default=None, help="override sitl.seed")
     p.add_argument("--no-world", action="store_true", help="no targets, no GMTI feed")
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        default=None,
+        help="MAVLink 2 signing: a file holding the 64-hex-character key; sign everything, reject unsigned commands",
+    )
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -71,6 +84,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .gmti import open_feed
         from .sim import Simulation, run
 
+        from gcs_planner.mavlink.signing import load_key
+
+        key = load_key(args.signing_key) if args.signing_key is not None else None
         scenario = load_scenario(args.config)
         settings: SitlSettings = scenario.sitl
         overrides = {}
@@ -85,6 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.vehicles is not None and args.vehicles < 1:
             raise GcsPlannerError("--vehicles must be at least 1")
         sim = Simulation(scenario, settings, vehicles=args.vehicles, world=not args.no_world, speedup=args.speedup)
+        if key is not None:
+            sim.enable_signing(key)
         opened = open_endpoints(sim, outs=args.out, listens=args.listen, layout=args.layout)
         for spec in args.tracks_out:
             sim.add_feed(open_feed(spec))

@@ -46,7 +46,7 @@ def test_cli_per_vehicle_ports_feed_and_clean_ctrl_c(tmp_path):
     feed.bind(("127.0.0.1", 0))
     feed.settimeout(10.0)
     cmd = [sys.executable, "-m", "sitl.cli", "configs/paper.yaml", "--out", f"udp:127.0.0.1:{base}",
-           "--tracks-out", f"udp:127.0.0.1:{feed.getsockname()[1]}", "--speedup", "5"]
+           "--tracks-out", f"udp:127.0.0.1:{feed.getsockname()[1]}", "--speedup", "5", "--layout", "per-vehicle"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for i, link in enumerate(gcs):

@@ -1,0 +1,302 @@
+"""The fleet: aircraft discovered on the ground station's links.
+
+Vehicles are discovered from HEARTBEAT (an autopilot component, not another
+ground station); only fixed-wing aircraft are planned for, others are listed
+and left alone.  A vehicle is *lost* after ``heartbeat_timeout_s`` without a
+heartbeat and recovered when heartbeats resume; a reboot (its boot time going
+backwards) is an event too.  On discovery, recovery and reboot the fleet asks
+for telemetry with MAV_CMD_SET_MESSAGE_INTERVAL, falling back to
+REQUEST_DATA_STREAM when the autopilot refuses or ignores it, and downloads
+the mission the aircraft already flies.
+
+The fleet sends the ground station's own HEARTBEAT (MAV_TYPE_GCS) once a
+second on every link: PX4 sends STATUSTEXT only to links that do.
+
+Messages are routed to the vehicle's protocol machines (telemetry set-up,
+download, the mission job); everything else on the link (TIMESYNC,
+TERRAIN_REQUEST, SIMSTATE, ESC telemetry, other vehicles' traffic) falls
+through the dispatch tables and is ignored.
+"""
+
+from __future__ import annotations
+
+__all__ = ["Fleet", "FleetEvent", "VehicleRecord"]
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from .mavlink.link import Link, MavMessage, mavlink2
+from .mavlink.mission_protocol import DownloadMachine, RetryPolicy, WireItem
+from .mavlink.tlog import TlogWriter
+from .mavlink.vehicle import CommandMachine, VehicleState
+
+M = mavlink2
+_log = logging.getLogger(__name__)
+
+EventKind = Literal["discovered", "lost", "recovered", "rebooted", "mission_downloaded"]
+
+_TELEMETRY = (  # (message id, rate Hz)
+    (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
+    (M.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
+    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0),
+    (M.MAVLINK_MSG_ID_VFR_HUD, 2.0),
+    (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+)
+_NOT_VEHICLES = frozenset({M.MAV_TYPE_GCS, M.MAV_TYPE_GIMBAL, M.MAV_TYPE_ADSB, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_CAMERA})
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetEvent:
+    kind: EventKind
+    sysid: int
+
+
+class _TelemetrySetup:
+    """Ask for telemetry: SET_MESSAGE_INTERVAL per message, else REQUEST_DATA_STREAM."""
+
+    def __init__(self, sysid: int, compid: int, own: int) -> None:
+        self.sysid, self.compid, self.own = sysid, compid, own
+        self.queue = list(_TELEMETRY)
+        self.machine: CommandMachine | None = None
+        self.done = False
+        self.fallback = False
+
+    @property
+    def next_deadline_s(self) -> float:
+        return self.machine.next_deadline_s if self.machine else 0.0
+
+    def _next(self, now_s: float) -> list[MavMessage]:
+        if not self.queue:
+            self.done = True
+            home = CommandMachine(
+                M.MAV_CMD_REQUEST_MESSAGE,
+                (float(M.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0),
+                target_system=self.sysid,
+                target_component=self.compid,
+                own_system=self.own,
+            )
+            return home.start(now_s)  # fire and forget: HOME_POSITION also streams on ArduPilot
+        msg_id, rate = self.queue.pop(0)
+        self.machine = CommandMachine(
+            M.MAV_CMD_SET_MESSAGE_INTERVAL,
+            (float(msg_id), 1e6 / rate, 0, 0, 0, 0, 0),
+            target_system=self.sysid,
+            target_component=self.compid,
+            own_system=self.own,
+            policy=RetryPolicy(timeout_s=1.0, retries=2),
+        )
+        return self.machine.start(now_s)
+
+    def start(self, now_s: float) -> list[MavMessage]:
+        return self._next(now_s)
+
+    def _check(self, now_s: float) -> list[MavMessage]:
+        if self.machine is None or not self.machine.done:
+            return []
+        res = self.machine.result
+        assert res is not None
+        if not res.ok and not self.fallback:
+            self.fallback = True
+            self.queue = []
+            _log.info("sys %d: SET_MESSAGE_INTERVAL %s: falling back to REQUEST_DATA_STREAM", self.sysid, res.reason)
+            self.done = True
+            return [M.MAVLink_request_data_stream_message(self.sysid, self.compid, M.MAV_DATA_STREAM_ALL, 4, 1)]
+        return self._next(now_s)
+
+    def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
+        if self.machine is None or self.done:
+            return []
+        return self.machine.on_message(msg, now_s) + self._check(now_s)
+
+    def on_tick(self, now_s: float) -> list[MavMessage]:
+        if self.machine is None or self.done:
+            return []
+        return self.machine.on_tick(now_s) + self._check(now_s)
+
+
+@dataclass(slots=True)
+class VehicleRecord:
+    """One aircraft as the ground station knows it (mutable)."""
+
+    sysid: int
+    link_index: int
+    telemetry: VehicleState
+    first_seen_s: float
+    lost: bool = False
+    machines: list[Any] = field(default_factory=list)
+    job: Any = None
+    onboard_mission: tuple[WireItem, ...] | None = None
+    uploaded_key: tuple[Any, ...] | None = None
+    last_upload: str = ""
+    last_upload_s: float | None = None
+    assigned_group: int | None = None
+    circle: tuple[float, float, float, str] | None = None  # x_m, y_m, radius_m, direction
+
+    @property
+    def planned(self) -> bool:
+        """A fixed-wing aircraft (others are listed and left alone)."""
+        return self.telemetry.snapshot().fixed_wing
+
+
+class Fleet:
+    """Vehicles on a set of links (mutable; owned by the daemon).
+
+    Parameters
+    ----------
+    links : sequence of Link
+    own_sysid : int
+        The ground station's system id (255 by default); its own echoes are ignored.
+    heartbeat_timeout_s : float
+        Silence after which a vehicle is lost.
+    tlog : TlogWriter, optional
+        Records every frame in both directions.
+    download_on_discovery : bool
+        Download the mission each aircraft already flies (a restarted daemon
+        then uploads only what differs).
+    """
+
+    def __init__(
+        self,
+        links: Sequence[Link],
+        *,
+        own_sysid: int = 255,
+        heartbeat_timeout_s: float = 5.0,
+        tlog: TlogWriter | None = None,
+        download_on_discovery: bool = True,
+    ) -> None:
+        self.links = list(links)
+        self.own_sysid = own_sysid
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.tlog = tlog
+        self.download_on_discovery = download_on_discovery
+        self.vehicles: dict[int, VehicleRecord] = {}
+        self.others: dict[int, str] = {}
+        self._next_heartbeat = 0.0
+        self.link_errors: dict[int, str] = {}
+
+    # ------------------------------------------------------------------ sending
+
+    def send(self, link_index: int, msgs: Sequence[MavMessage]) -> None:
+        link = self.links[link_index]
+        for msg in msgs:
+            try:
+                link.send(msg)
+            except OSError as exc:  # a socket error on one link must not stop the others
+                self.link_errors[link_index] = str(exc)
+                _log.warning("link %d: send failed: %s", link_index, exc)
+                return
+            if self.tlog is not None:
+                self.tlog.write(msg)
+
+    def send_to(self, rec: VehicleRecord, msgs: Sequence[MavMessage]) -> None:
+        self.send(rec.link_index, msgs)
+
+    # ------------------------------------------------------------------ receiving
+
+    def poll(self, now_s: float, *, max_per_link: int = 500) -> list[FleetEvent]:
+        """Read what every link has now (bounded), update and route it."""
+        events: list[FleetEvent] = []
+        for i, link in enumerate(self.links):
+            for _ in range(max_per_link):
+                try:
+                    msg = link.recv(0.0)
+                except OSError as exc:
+                    self.link_errors[i] = str(exc)
+                    _log.warning("link %d: receive failed: %s", i, exc)
+                    break
+                if msg is None:
+                    break
+                if self.tlog is not None:
+                    self.tlog.write(msg)
+                events.extend(self._handle(i, msg, now_s))
+        return events
+
+    def _handle(self, link_index: int, msg: MavMessage, now_s: float) -> list[FleetEvent]:
+        sysid = msg.get_srcSystem()
+        if sysid in (0, self.own_sysid):
+            return []
+        rec = self.vehicles.get(sysid)
+        events: list[FleetEvent] = []
+        if rec is None:
+            if msg.get_type() != "HEARTBEAT":
+                return []
+            if msg.type in _NOT_VEHICLES or msg.autopilot == M.MAV_AUTOPILOT_INVALID:
+                self.others.setdefault(sysid, f"type {msg.type}")
+                return []
+            rec = VehicleRecord(sysid=sysid, link_index=link_index, telemetry=VehicleState(sysid=sysid), first_seen_s=now_s)
+            self.vehicles[sysid] = rec
+            rec.telemetry.handle(msg, now_s)
+            _log.info("discovered sys %d on link %d (%s, type %d)", sysid, link_index, rec.telemetry.flavour, msg.type)
+            events.append(FleetEvent(kind="discovered", sysid=sysid))
+            self._setup(rec, now_s)
+            return events
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != rec.telemetry.compid and msg.autopilot == M.MAV_AUTOPILOT_INVALID:
+            return []  # another component of the same system (a camera, a companion computer)
+        rec.link_index = link_index  # a vehicle may move between redundant links
+        if rec.telemetry.handle(msg, now_s):
+            _log.warning("sys %d rebooted", sysid)
+            rec.uploaded_key = None
+            rec.onboard_mission = None
+            events.append(FleetEvent(kind="rebooted", sysid=sysid))
+            self._setup(rec, now_s)
+        if rec.lost and msg.get_type() == "HEARTBEAT":
+            rec.lost = False
+            _log.info("sys %d recovered", sysid)
+            events.append(FleetEvent(kind="recovered", sysid=sysid))
+            self._setup(rec, now_s)
+        for m in [*rec.machines, rec.job]:
+            if m is not None and not m.done:
+                self.send_to(rec, m.on_message(msg, now_s))
+        events.extend(self._reap(rec))
+        return events
+
+    def _setup(self, rec: VehicleRecord, now_s: float) -> None:
+        rec.machines = [m for m in rec.machines if not m.done]
+        setup = _TelemetrySetup(rec.sysid, rec.telemetry.compid, self.own_sysid)
+        rec.machines.append(setup)
+        self.send_to(rec, setup.start(now_s))
+        if self.download_on_discovery and rec.job is None:
+            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.own_sysid)
+            rec.machines.append(dl)
+            self.send_to(rec, dl.start(now_s))
+
+    def _reap(self, rec: VehicleRecord) -> list[FleetEvent]:
+        events = []
+        keep = []
+        for m in rec.machines:
+            if not m.done:
+                keep.append(m)
+            elif isinstance(m, DownloadMachine) and m.result is not None and m.result.ok:
+                rec.onboard_mission = m.result.items
+                events.append(FleetEvent(kind="mission_downloaded", sysid=rec.sysid))
+        rec.machines = keep
+        return events
+
+    # ------------------------------------------------------------------ time
+
+    def tick(self, now_s: float) -> list[FleetEvent]:
+        """Heartbeats out, timeouts of every machine, lost vehicles."""
+        events: list[FleetEvent] = []
+        if now_s >= self._next_heartbeat:
+            self._next_heartbeat = now_s + 1.0
+            hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
+            for i in range(len(self.links)):
+                self.send(i, [hb])
+        for rec in self.vehicles.values():
+            if not rec.lost and now_s - rec.telemetry.last_heartbeat_s > self.heartbeat_timeout_s:
+                rec.lost = True
+                _log.warning("sys %d lost: no heartbeat for %.0f s", rec.sysid, now_s - rec.telemetry.last_heartbeat_s)
+                events.append(FleetEvent(kind="lost", sysid=rec.sysid))
+            for m in [*rec.machines, rec.job]:
+                if m is not None and not m.done:
+                    self.send_to(rec, m.on_tick(now_s))
+            events.extend(self._reap(rec))
+        return events
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+        if self.tlog is not None:
+            self.tlog.close()

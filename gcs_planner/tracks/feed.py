@@ -1,0 +1,366 @@
+"""Reading the GMTI feed: sources (UDP, TCP, a recorded file) and ingestion.
+
+Sources give raw lines; :class:`TrackIngest` validates each one
+(:func:`~gcs_planner.tracks.gmti.parse_line`), converts detections to local
+ENU through the origin and folds them into a
+:class:`~gcs_planner.tracks.table.TrackTable`.  A bad line is counted and
+logged (at most one log line per ``log_every_s`` with the count since) and
+never costs the valid lines around it.
+
+Connection strings: ``udpin:HOST:PORT`` (or ``udp:HOST:PORT``) listens for
+datagrams; ``tcp:HOST:PORT`` connects to a server and reads lines;
+``tcpin:HOST:PORT`` serves one client at a time; ``file:PATH`` replays a
+recorded feed, each scan released when the daemon's clock has advanced as far
+as the record's ``t_s`` has since the first record.
+
+Hardening (README, "Security"): the UDP and TCP listeners bind to the address
+given (``127.0.0.1`` unless another is given explicitly), an optional
+allow-list of sender addresses drops everything else, datagrams and lines
+above a size limit are dropped, and a rate limit caps the lines accepted per
+second; every drop is counted.
+"""
+
+from __future__ import annotations
+
+__all__ = ["FeedStats", "TrackIngest", "TrackSource", "open_track_source"]
+
+import errno
+import ipaddress
+import json
+import logging
+import socket
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LinkError
+from ..geo import geodetic_to_enu
+from ..model import Origin
+from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, parse_line, split_lines
+from .table import TrackReport, TrackTable
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(slots=True)
+class FeedStats:
+    """Counters of one feed (mutable)."""
+
+    lines: int = 0
+    detections: int = 0
+    scans: int = 0
+    malformed: int = 0
+    dropped_sender: int = 0
+    dropped_size: int = 0
+    dropped_rate: int = 0
+    last_error: str = ""
+
+
+class TrackSource:
+    """A source of feed lines (base class; see :func:`open_track_source`)."""
+
+    spec: str
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        """Lines available now, each with its sender (``host:port`` or ``file``)."""
+        raise NotImplementedError
+
+    def fileno(self) -> int:
+        return -1
+
+    def close(self) -> None:
+        pass
+
+
+class _UdpSource(TrackSource):
+    def __init__(self, spec: str, host: str, port: int, max_datagram: int) -> None:
+        self.spec = spec
+        self.max_datagram = max_datagram
+        self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"--tracks {spec}: cannot listen: {exc.strerror or exc}") from exc
+        self.sock.setblocking(False)
+        self.oversize = 0
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()[:2]
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        out: list[tuple[bytes, str]] = []
+        for _ in range(1000):  # bounded per call: a flood cannot starve the loop
+            try:
+                data, addr = self.sock.recvfrom(self.max_datagram + 1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # an ICMP error for something we never sent
+                continue
+            sender = f"{addr[0]}:{addr[1]}"
+            if len(data) > self.max_datagram:
+                self.oversize += 1
+                continue
+            out.extend((ln, sender) for ln in split_lines(data))
+        return out
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _TcpSource(TrackSource):
+    """Line reader over TCP, as a client (``tcp:``) or a one-client server (``tcpin:``)."""
+
+    def __init__(self, spec: str, host: str, port: int, *, serve: bool, max_line: int) -> None:
+        self.spec = spec
+        self.serve = serve
+        self.max_line = max_line
+        self.buf = b""
+        self.conn: socket.socket | None = None
+        self.peer = ""
+        self.listen: socket.socket | None = None
+        self.addr = (host, port)
+        self.oversize = 0
+        if serve:
+            self.listen = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self.listen.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                self.listen.bind((host, port))
+                self.listen.listen(1)
+            except OSError as exc:
+                self.listen.close()
+                raise LinkError(f"--tracks {spec}: cannot listen: {exc.strerror or exc}") from exc
+            self.listen.setblocking(False)
+        else:
+            self._connect()
+
+    def _connect(self) -> None:
+        try:
+            self.conn = socket.create_connection(self.addr, timeout=2.0)
+        except OSError as exc:
+            raise LinkError(f"--tracks {self.spec}: cannot connect: {exc.strerror or exc}") from exc
+        self.conn.setblocking(False)
+        self.peer = f"{self.addr[0]}:{self.addr[1]}"
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        if self.conn is None and self.listen is not None:
+            try:
+                self.conn, addr = self.listen.accept()
+            except (BlockingIOError, InterruptedError):
+                return []
+            self.conn.setblocking(False)
+            self.peer = f"{addr[0]}:{addr[1]}"
+            self.buf = b""
+        if self.conn is None:
+            return []
+        out: list[tuple[bytes, str]] = []
+        for _ in range(100):
+            try:
+                chunk = self.conn.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.ECONNRESET, errno.EPIPE, errno.ETIMEDOUT):
+                    raise
+                chunk = b""
+            if not chunk:
+                _log.info("track feed %s: %s disconnected", self.spec, self.peer or "server")
+                self.conn.close()
+                self.conn = None
+                break
+            self.buf += chunk
+            *lines, self.buf = self.buf.split(b"\n")
+            if len(self.buf) > self.max_line:  # a line without end: drop it
+                self.oversize += 1
+                self.buf = b""
+            out.extend((ln, self.peer) for ln in lines if ln.strip())
+        return out
+
+    def fileno(self) -> int:
+        if self.conn is not None:
+            return self.conn.fileno()
+        return self.listen.fileno() if self.listen is not None else -1
+
+    def close(self) -> None:
+        for s in (self.conn, self.listen):
+            if s is not None:
+                s.close()
+
+
+class _FileSource(TrackSource):
+    """Replay a recorded feed, paced by the records' ``t_s`` against the daemon's clock."""
+
+    def __init__(self, spec: str, path: Path) -> None:
+        self.spec = spec
+        try:
+            self.lines = path.read_bytes().split(b"\n")
+        except OSError as exc:
+            raise LinkError(f"--tracks {spec}: cannot read: {exc.strerror or exc}") from exc
+        self.pos = 0
+        self.t0_feed: float | None = None
+        self.t0_clock: float | None = None
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        out: list[tuple[bytes, str]] = []
+        while self.pos < len(self.lines):
+            line = self.lines[self.pos]
+            if not line.strip():
+                self.pos += 1
+                continue
+            t = _peek_time(line)
+            if t is not None:
+                if self.t0_feed is None:
+                    self.t0_feed, self.t0_clock = t, now_s
+                assert self.t0_clock is not None
+                if t - self.t0_feed > now_s - self.t0_clock:
+                    break
+            out.append((line, "file"))
+            self.pos += 1
+        return out
+
+    @property
+    def finished(self) -> bool:
+        return self.pos >= len(self.lines)
+
+
+def _peek_time(line: bytes) -> float | None:
+    try:
+        rec = json.loads(line)
+    except (ValueError, RecursionError):
+        return None
+    t = rec.get("t_s") if isinstance(rec, dict) else None
+    return float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) else None
+
+
+def _hostport(spec: str, rest: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise LinkError(f"--tracks {spec}: expected SCHEME:HOST:PORT")
+    return (host.strip("[]") or "127.0.0.1"), int(port)
+
+
+def open_track_source(spec: str, *, max_datagram_bytes: int = 65_507, max_line_bytes: int = MAX_LINE_BYTES) -> TrackSource:
+    """Open a feed source from a connection string (module docstring).
+
+    Raises
+    ------
+    LinkError
+        A malformed string, a port in use, a server that refuses, an unreadable file.
+    """
+    scheme, _, rest = spec.partition(":")
+    if scheme in ("udp", "udpin"):
+        host, port = _hostport(spec, rest)
+        return _UdpSource(spec, host, port, max_datagram_bytes)
+    if scheme in ("tcp", "tcpin"):
+        host, port = _hostport(spec, rest)
+        return _TcpSource(spec, host, port, serve=scheme == "tcpin", max_line=max_line_bytes)
+    if scheme == "file":
+        return _FileSource(spec, Path(rest))
+    raise LinkError(f"--tracks {spec}: unknown source (udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or file:PATH)")
+
+
+class TrackIngest:
+    """Validate feed lines and fold them into the track table (mutable).
+
+    Parameters
+    ----------
+    origin : Origin
+        ENU origin for the lat/lon of detections.
+    table : TrackTable
+    allow : sequence of str, optional
+        Sender addresses or networks (``127.0.0.1``, ``10.0.0.0/8``) accepted;
+        None accepts every sender.
+    rate_limit_lines_s : float
+        Most lines accepted per second (token bucket, burst of one second).
+    log_every_s : float
+        Rate limit of the malformed-line log.
+    """
+
+    def __init__(
+        self,
+        origin: Origin,
+        table: TrackTable,
+        *,
+        allow: Sequence[str] | None = None,
+        rate_limit_lines_s: float = 20_000.0,
+        log_every_s: float = 10.0,
+    ) -> None:
+        self.origin = origin
+        self.table = table
+        self.stats = FeedStats()
+        self.rate = rate_limit_lines_s
+        self._tokens = rate_limit_lines_s
+        self._last_refill: float | None = None
+        self._allow = [ipaddress.ip_network(a, strict=False) for a in allow] if allow else None
+        self._log_every = log_every_s
+        self._last_log = -1e18
+        self._unlogged = 0
+        self.last_scan_t_s: float | None = None
+
+    def _allowed(self, sender: str) -> bool:
+        if self._allow is None or sender == "file":
+            return True
+        host = sender.rsplit(":", 1)[0].strip("[]")
+        try:
+            ip = ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        return any(ip in net for net in self._allow)
+
+    def feed(self, lines: list[tuple[bytes, str]], now_s: float) -> int:
+        """Ingest lines; returns how many detections were accepted."""
+        if self._last_refill is None:
+            self._last_refill = now_s
+        self._tokens = min(self.rate, self._tokens + (now_s - self._last_refill) * self.rate)
+        self._last_refill = now_s
+        reports: list[TrackReport] = []
+        lat, lon = [], []
+        for line, sender in lines:
+            self.stats.lines += 1
+            if not self._allowed(sender):
+                self.stats.dropped_sender += 1
+                continue
+            if self._tokens < 1.0:
+                self.stats.dropped_rate += 1
+                continue
+            self._tokens -= 1.0
+            try:
+                rec = parse_line(line)
+            except TrackFormatError as exc:
+                self._malformed(str(exc), now_s)
+                continue
+            if isinstance(rec, ScanEnd):
+                self.stats.scans += 1
+                self.last_scan_t_s = rec.t_s
+                continue
+            assert isinstance(rec, Detection)
+            self.stats.detections += 1
+            lat.append(rec.lat_deg)
+            lon.append(rec.lon_deg)
+            reports.append(
+                TrackReport(t_s=now_s, track_id=rec.track_id, position_m=(0.0, 0.0), velocity_m_s=(rec.ve_m_s, rec.vn_m_s))
+            )
+        if reports:
+            e, n, _ = geodetic_to_enu(lat, lon, [0.0] * len(lat), lat0_deg=self.origin.lat_deg, lon0_deg=self.origin.lon_deg, alt0_m=self.origin.alt_m)
+            e_arr, n_arr = np.atleast_1d(e), np.atleast_1d(n)
+            reports = [
+                TrackReport(t_s=r.t_s, track_id=r.track_id, position_m=(float(x), float(y)), velocity_m_s=r.velocity_m_s)
+                for r, x, y in zip(reports, e_arr, n_arr, strict=True)
+            ]
+            self.table.update(reports)
+        return len(reports)
+
+    def _malformed(self, why: str, now_s: float) -> None:
+        self.stats.malformed += 1
+        self.stats.last_error = why
+        self._unlogged += 1
+        if now_s - self._last_log >= self._log_every:
+            _log.warning("track feed: %d malformed line(s) dropped; last: %s", self._unlogged, why)
+            self._unlogged = 0
+            self._last_log = now_s
