@@ -1,0 +1,184 @@
+"""The daemon against the SITL in lock-step over in-memory MAVLink links.
+
+The simulation and the daemon share the simulated clock and run in one
+thread: a step of one, then a step of the other, so these runs are
+deterministic and fast.  The links still carry real encoded MAVLink 2 frames.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from gcs_planner.config import load_scenario
+from gcs_planner.daemon import Daemon, DaemonOptions
+from gcs_planner.fleet import Fleet
+from gcs_planner.mavlink.link import MemoryLink
+from gcs_planner.mavlink.link import mavlink2 as M
+from gcs_planner.mavlink.mission_job import MissionJob
+from gcs_planner.mavlink.tlog import TlogWriter
+from gcs_planner.tracks.feed import TrackIngest, TrackSource
+from gcs_planner.tracks.table import TrackTable
+from sitl.gmti import encode_records
+from sitl.sim import Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _MemFeed(TrackSource):
+    """The SITL's GMTI feed, in memory: what it publishes, the daemon polls."""
+
+    spec = "memory"
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[bytes, str]] = []
+
+    def publish(self, records: list[dict]) -> None:
+        for chunk in encode_records(records):
+            self.lines.extend((ln, "127.0.0.1:9") for ln in chunk.split(b"\n") if ln.strip())
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        out, self.lines = self.lines, []
+        return out
+
+
+def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
+         sim: Simulation | None = None, feed: _MemFeed | None = None, regroup_period_s: float = 60.0):
+    base = load_scenario(ROOT / "configs" / "paper.yaml")
+    scenario = replace(base, sitl=replace(base.sitl, start=start), planner=replace(base.planner, regroup_period_s=regroup_period_s))
+    if sim is None:
+        sim = Simulation(scenario, scenario.sitl, world=True)
+        feed = _MemFeed()
+        sim.add_feed(feed)
+    gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
+    sim.attach(vehicle)
+    writer = TlogWriter(tlog, lambda: 1.7e9 + sim.now_s) if tlog else None
+    fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0, tlog=writer)
+    ingest = TrackIngest(scenario.origin, TrackTable())
+    opts = options or DaemonOptions(takeoff=takeoff)
+    daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+    return scenario, sim, daemon, feed, vehicle
+
+
+def _run(sim: Simulation, daemon: Daemon, seconds: float) -> None:
+    for _ in range(int(round(seconds * sim.settings.rate_hz))):
+        sim.step()
+        daemon.step()
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory):
+    tlog = tmp_path_factory.mktemp("tlog") / "flight.tlog"
+    # plans on events only, so that by the end every aircraft has settled on its circle
+    scenario, sim, daemon, feed, _ = _rig(tlog=tlog, regroup_period_s=1000.0)
+    _run(sim, daemon, 150.0)
+    daemon.fleet.tlog.flush()
+    return scenario, sim, daemon, feed, tlog
+
+
+def test_plans_uploads_and_flies_every_aircraft(flown) -> None:
+    scenario, sim, daemon, _, _ = flown
+    assert daemon.plans >= 1
+    truth = sim.truth()
+    for i, sysid in enumerate(truth.sysids.tolist()):
+        rec = daemon.fleet.vehicles[sysid]
+        assert rec.last_upload.startswith("ok") and "verified" in rec.last_upload
+        assert truth.modes[i] == "AUTO"
+        cx, cy, r, _ = rec.circle
+        assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
+    # the planner saw the GMTI feed, never ground truth: track ids are the sensor's
+    assert daemon.ingest.stats.detections > 1000 and daemon.ingest.stats.malformed == 0
+    assert 150 < len(daemon.table) < 300
+
+
+def test_tlog_replays_with_pymavlink(flown) -> None:
+    *_, tlog = flown
+    log = mavutil.mavlink_connection(str(tlog))
+    types: set[str] = set()
+    n = 0
+    while True:
+        msg = log.recv_match()
+        if msg is None:
+            break
+        n += 1
+        types.add(msg.get_type())
+    assert n > 1000
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"} <= types
+
+
+def test_restarted_daemon_keeps_missions_that_match(flown) -> None:
+    scenario, sim, old, feed, _ = flown
+    flown_circles = {s: r.circle for s, r in old.fleet.vehicles.items()}
+    # a new ground station on the same aircraft, tolerant of any circle move: it must adopt, not upload
+    opts = DaemonOptions(circle_tolerance_m=1e9)
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=opts)
+    jobs_before = {s: r.job for s, r in new.fleet.vehicles.items()}
+    _run(sim, new, 20.0)
+    assert new.plans >= 1
+    for sysid, rec in new.fleet.vehicles.items():
+        assert rec.onboard_mission is not None
+        assert rec.job is jobs_before.get(sysid) is None, "nothing uploaded: the aircraft already fly the plan"
+        cx, cy, r, d = rec.uploaded_key
+        ox, oy, orr, od = flown_circles[sysid]
+        assert math.hypot(cx - ox, cy - oy) < 2.0 and r == pytest.approx(orr, abs=1.0) and d == od
+
+
+def test_restarted_daemon_uploads_when_the_plan_differs(flown) -> None:
+    _, sim, _, feed, _ = flown
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0))
+    _run(sim, new, 20.0)
+    assert all(isinstance(r.job, MissionJob) for r in new.fleet.vehicles.values())
+
+
+def test_aircraft_on_the_ground_are_left_alone_without_takeoff() -> None:
+    _, sim, daemon, _, _ = _rig(start="ground")
+    _run(sim, daemon, 30.0)
+    assert daemon.plans == 0
+    assert all(r.job is None for r in daemon.fleet.vehicles.values())
+    truth = sim.truth()
+    assert not truth.armed.any() and (truth.aircraft_xyz_m[:, 2] < 5).all()
+
+
+def test_takeoff_arms_and_climbs_into_the_mission() -> None:
+    scenario, sim, daemon, _, _ = _rig(start="ground", takeoff=True)
+    _run(sim, daemon, 20.0)
+    first_jobs = {s: r.job for s, r in daemon.fleet.vehicles.items()}
+    for job in first_jobs.values():
+        assert job.done and job.result.ok and job.arm
+        assert job.items[1].command == M.MAV_CMD_NAV_TAKEOFF  # after ArduPilot's home item
+    _run(sim, daemon, 70.0)
+    truth = sim.truth()
+    assert truth.armed.all()
+    assert (truth.aircraft_xyz_m[:, 2] > 50).all()
+    assert all(m == "AUTO" for m in truth.modes)
+
+
+def test_other_vehicle_types_are_listed_and_left_alone() -> None:
+    _, sim, daemon, _, vehicle = _rig()
+    quad = M.MAVLink(None, srcSystem=42, srcComponent=1)
+    hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, 4, 3)
+    for _ in range(40):
+        vehicle.write(hb.pack(quad))
+        _run(sim, daemon, 1.0)
+    rec = daemon.fleet.vehicles[42]
+    assert not rec.planned
+    assert 42 not in {a.vehicle_id for a in daemon.plan.assignment.assignments}
+    assert rec.job is None
+    assert any(r.sysid == 42 and not r.planned for r in daemon.status())
+
+
+def test_malformed_feed_lines_cost_nothing_else() -> None:
+    _, sim, daemon, feed, _ = _rig()
+    _run(sim, daemon, 10.0)
+    good = len(daemon.table)
+    for k in range(200):
+        feed.lines.append((b'{"v": 1, "kind": "detection", "lat_deg": "north"}', "127.0.0.1:9"))
+        feed.lines.append((bytes([k % 256]) * 40, "127.0.0.1:9"))
+    _run(sim, daemon, 10.0)
+    assert daemon.ingest.stats.malformed == 400
+    assert len(daemon.table) >= 0.8 * good
+    assert daemon.plans >= 1 and daemon.plan_errors == 0
