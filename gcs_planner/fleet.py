@@ -133,6 +133,7 @@ class VehicleRecord:
     last_upload_s: float | None = None
     assigned_group: int | None = None
     circle: tuple[float, float, float, str] | None = None  # x_m, y_m, radius_m, direction
+    last_event_log_s: float = -1e18
 
     @property
     def planned(self) -> bool:
@@ -246,6 +247,11 @@ class Fleet:
             _log.info("sys %d recovered", sysid)
             events.append(FleetEvent(kind="recovered", sysid=sysid))
             self._setup(rec, now_s)
+        if msg.get_type() == "UNKNOWN_410" and now_s - rec.last_event_log_s > 30.0:
+            # PX4 explains refusals (arming, mission start) only in EVENT messages, which
+            # pymavlink's dialects do not decode: say that one came, so an operator looks
+            rec.last_event_log_s = now_s
+            _log.warning("sys %d sent a PX4 EVENT (id 410): a refusal or a warning; QGroundControl shows its text", sysid)
         for m in [*rec.machines, rec.job]:
             if m is not None and not m.done:
                 self.send_to(rec, m.on_message(msg, now_s))

@@ -226,3 +226,50 @@ def test_clear() -> None:
     assert _types(c.start(0.0)) == ["MISSION_CLEAR_ALL"]
     c.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.1)
     assert c.result.ok
+
+
+def test_upload_lost_final_ack_recovers_by_resending_the_last_item() -> None:
+    v = _Vehicle()
+    up = UploadMachine(_items(2), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    up.on_message(v.request(0), 0.1)
+    up.on_message(v.request(1), 0.2)
+    # the vehicle's MISSION_ACK is lost: on timeout the last item goes again...
+    again = up.on_tick(1.8)
+    assert _types(again) == ["MISSION_ITEM_INT"] and again[0].seq == 1
+    # ...and the vehicle, seeing the item again, re-sends its ACK
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 1.9)
+    assert up.result.ok and up.result.resends == 1
+
+
+def test_upload_wrong_sequence_numbers() -> None:
+    """A request that skips ahead is answered with what it asks for; the ACK comes only
+    when every item was requested at least once."""
+    v = _Vehicle()
+    up = UploadMachine(_items(3), target_system=VEHICLE, policy=POLICY)
+    up.start(0.0)
+    assert up.on_message(v.request(2), 0.1)[0].seq == 2
+    up.on_message(v.ack(M.MAV_MISSION_ACCEPTED), 0.2)
+    assert up.done and not up.result.ok and "never requested" in up.result.reason
+
+
+def test_download_duplicated_item_is_harmless() -> None:
+    v = _Vehicle()
+    dl = DownloadMachine(target_system=VEHICLE, policy=POLICY)
+    dl.start(0.0)
+    dl.on_message(v.msg(M.MAVLink_mission_count_message(255, 190, 2, 0)), 0.1)
+    item0 = M.MAVLink_mission_item_int_message(255, 190, 0, 6, 16, 0, 1, 0, 0, 0, 0, 1, 2, 100, 0)
+    first = dl.on_message(v.msg(item0), 0.2)
+    second = dl.on_message(v.msg(item0), 0.3)  # duplicated on the link
+    assert first[0].seq == 1 and second[0].seq == 1
+    item1 = M.MAVLink_mission_item_int_message(255, 190, 1, 6, 17, 0, 1, 0, 0, -200, 0, 3, 4, 100, 0)
+    assert _types(dl.on_message(v.msg(item1), 0.4)) == ["MISSION_ACK"]
+    assert [it.seq for it in dl.result.items] == [0, 1]
+
+
+def test_download_timeout_gives_a_clear_failure() -> None:
+    dl = DownloadMachine(target_system=VEHICLE, policy=RetryPolicy(timeout_s=0.5, retries=2))
+    dl.start(0.0)
+    resent = [dl.on_tick(0.51 * k) for k in range(1, 5)]
+    assert [len(r) for r in resent] == [1, 1, 0, 0]
+    assert dl.done and dl.result.reason == "timeout" and not dl.result.ok

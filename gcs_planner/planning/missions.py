@@ -7,7 +7,8 @@ One vehicle's mission is
    item 0 for home; PX4 has no such item);
 2. ``MAV_CMD_NAV_WAYPOINT`` legs along the transition path;
 3. ``MAV_CMD_NAV_LOITER_UNLIM`` at the circle's centre, ``param3`` = radius,
-   positive for clockwise and negative for counter-clockwise (MAVLink spec);
+   positive for clockwise and negative for counter-clockwise (MAVLink spec),
+   in whole metres rounded up (ArduPilot stores it as a 16-bit integer);
 4. (PX4 only) a landing sequence after the loiter, never flown because the
    loiter never ends, but required by PX4's ``MIS_TKO_LAND_REQ = 2``:
    ``MAV_CMD_DO_LAND_START``, an approach waypoint, ``MAV_CMD_NAV_LAND``.
@@ -241,7 +242,10 @@ def build_mission(
             dict(frame=rel, command=MAV_CMD_NAV_WAYPOINT, param2=float(settings.acceptance_radius_m), x=int(xs[i]), y=int(ys[i]), z=alt)
         )
     k = len(wps)
-    signed_radius = radius if circle.direction == "cw" else -radius
+    # ArduPilot keeps NAV_LOITER_UNLIM's radius as a 16-bit integer: send a whole number
+    # of metres, rounded up so the commanded circle is never tighter than planned
+    whole = float(math.ceil(radius - 1e-9))
+    signed_radius = whole if circle.direction == "cw" else -whole
     items.append(dict(frame=rel, command=MAV_CMD_NAV_LOITER_UNLIM, param3=signed_radius, x=int(xs[k]), y=int(ys[k]), z=alt))
     if flavour == "px4":
         items.append(dict(frame=rel, command=MAV_CMD_DO_LAND_START, x=int(xs[k + 1]), y=int(ys[k + 1]), z=0.0))
