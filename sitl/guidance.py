@@ -65,10 +65,7 @@ def l1_waypoint(
     -------
     (n,) float, m/s^2, positive left
     """
-    vx, vy = vel_m_s[:, 0], vel_m_s[:, 1]
-    speed = np.maximum(np.hypot(vx, vy), 0.1)
-    l1 = _l1_dist(speed, period_s, damping)
-    k_l1 = 4.0 * damping**2
+    vx, vy, speed, l1, k_l1 = _l1_terms(vel_m_s, period_s, damping)
     ab = b_m - a_m
     ab_len = np.hypot(ab[:, 0], ab[:, 1])
     to_b = b_m - pos_m
@@ -89,6 +86,13 @@ def l1_waypoint(
     nu = np.where(behind_a, nu_a, np.where(past_b | degenerate, nu_b, nu_track))
     nu = np.clip(nu, -np.pi / 2, np.pi / 2)
     return k_l1 * speed**2 / l1 * np.sin(nu)
+
+
+def _l1_terms(vel_m_s: np.ndarray, period_s: np.ndarray, damping: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Ground velocity components, speed, L1 distance and the L1 gain ``4 zeta^2``."""
+    vx, vy = vel_m_s[:, 0], vel_m_s[:, 1]
+    speed = np.maximum(np.hypot(vx, vy), 0.1)
+    return vx, vy, speed, _l1_dist(speed, period_s, damping), 4.0 * damping**2
 
 
 def l1_loiter(
@@ -113,10 +117,7 @@ def l1_loiter(
     -------
     (n,) float, m/s^2, positive left
     """
-    vx, vy = vel_m_s[:, 0], vel_m_s[:, 1]
-    speed = np.maximum(np.hypot(vx, vy), 0.1)
-    l1 = _l1_dist(speed, period_s, damping)
-    k_l1 = 4.0 * damping**2
+    vx, vy, speed, l1, k_l1 = _l1_terms(vel_m_s, period_s, damping)
     omega = 2.0 * np.pi / period_s
     kx = omega**2
     kv = 2.0 * damping * omega

@@ -31,6 +31,7 @@ __all__ = [
     "CircleJoin",
     "WORDS",
     "WORD_CURVATURE_SIGNS",
+    "advance",
     "dubins_words",
     "join_lengths",
     "path_poses",
@@ -388,15 +389,15 @@ def path_poses(
     th0 = np.empty(k + 1)
     x0[0], y0[0], th0[0] = start
     for i in range(k):
-        pose = _advance(x0[i], y0[i], th0[i], kap[i], seg[i])
+        pose = advance(x0[i], y0[i], th0[i], kap[i], seg[i])
         x0[i + 1], y0[i + 1], th0[i + 1] = pose
     edges = np.concatenate([[0.0], np.cumsum(seg)])
     i = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, k - 1)
-    x, y, th = _advance(x0[i], y0[i], th0[i], kap[i], s - edges[i])
+    x, y, th = advance(x0[i], y0[i], th0[i], kap[i], s - edges[i])
     return np.stack([x, y, th], axis=-1)
 
 
-def _advance(
+def advance(
     x: np.ndarray | float, y: np.ndarray | float, th: np.ndarray | float, kappa: np.ndarray | float, s: np.ndarray | float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fly arc length ``s`` at constant curvature ``kappa`` from ``(x, y, th)``."""

@@ -77,8 +77,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from ..errors import InputError
-from ..settings import LoiterSettings
 from ..model import Airframe, Area, Building, Camera, Group
+from ..settings import LoiterSettings
 from .city import buildings_containing
 from .visibility import LineOfSight, boresight_towards, in_camera_cone
 

@@ -69,9 +69,9 @@ from typing import Literal, Protocol
 import numpy as np
 
 from ..errors import InputError
-from ..settings import TransitionSettings
 from ..model import Airframe, VehicleState
-from .dubins import WORDS, path_poses, segment_curvatures, shortest_to_circle
+from ..settings import TransitionSettings
+from .dubins import WORDS, advance, path_poses, segment_curvatures, shortest_to_circle
 
 Method = Literal["dubins", "tree"]
 TreeCost = Literal["min_node", "path_sum"]
@@ -373,7 +373,7 @@ def build_tree(n_branches: int, step_s: float, horizon: int, speed_m_s: float, t
         py = np.repeat(y, n_branches)
         pth = np.repeat(th, n_branches)
         k = np.tile(kappa, len(x))
-        x, y, th = _arc(px, py, pth, k, step_m)
+        x, y, th = advance(px, py, pth, k, step_m)
         xs.append(x)
         ys.append(y)
         ths.append(th)
@@ -394,15 +394,6 @@ def build_tree(n_branches: int, step_s: float, horizon: int, speed_m_s: float, t
         n_branches=n_branches,
         horizon=horizon,
     )
-
-
-def _arc(x: np.ndarray, y: np.ndarray, th: np.ndarray, kappa: np.ndarray, s: float) -> tuple[np.ndarray, ...]:
-    th1 = th + kappa * s
-    straight = np.abs(kappa) < 1e-12
-    safe = np.where(straight, 1.0, kappa)
-    x1 = np.where(straight, x + s * np.cos(th), x + (np.sin(th1) - np.sin(th)) / safe)
-    y1 = np.where(straight, y + s * np.sin(th), y - (np.cos(th1) - np.cos(th)) / safe)
-    return x1, y1, th1
 
 
 def tree_decision(
@@ -483,7 +474,7 @@ def _tree_pieces(
     for _ in range(max_steps):
         b = tree_decision(tree, pose, center, radius, ccw, settings.tree_alpha, settings.tree_cost)
         kappa = float(tree.curvatures_1_m[b])
-        x1, y1, th1 = _arc(pose[0:1], pose[1:2], pose[2:3], np.array([kappa]), tree.step_m)
+        x1, y1, th1 = advance(pose[0:1], pose[1:2], pose[2:3], np.array([kappa]), tree.step_m)
         pose = np.array([x1[0], y1[0], th1[0]])
         chosen.append(kappa)
         v = float(circle_violation(pose[0], pose[1], pose[2], center, radius, ccw, settings.tree_alpha))
