@@ -9,6 +9,7 @@ instead of a traceback::
     ├── InputError           bad data handed to a pure function (NaN, wrong shape)
     ├── PlanningError        the planner cannot produce a plan from valid input
     ├── LinkError            a MAVLink link cannot be opened or used
+    │   └── SigningKeyError  a MAVLink 2 signing key cannot be loaded
     └── SitlError            the built-in simulator cannot start or run
 """
 
@@ -21,6 +22,7 @@ __all__ = [
     "InputError",
     "LinkError",
     "PlanningError",
+    "SigningKeyError",
     "SitlError",
 ]
 
@@ -83,6 +85,13 @@ class PlanningError(GcsPlannerError):
 
 class LinkError(GcsPlannerError):
     """A MAVLink link cannot be opened or used (bad connection string, socket error)."""
+
+
+class SigningKeyError(LinkError):
+    """A MAVLink 2 signing key cannot be loaded (missing file, wrong length, not hex).
+
+    The message names the file or the problem, never the key's characters.
+    """
 
 
 class SitlError(GcsPlannerError):

@@ -20,6 +20,16 @@ and behaves like ArduPlane 4.x where ground stations notice:
 * AUTOPILOT_VERSION with MAVLINK2, MISSION_INT, COMMAND_INT, PARAM_FLOAT,
   SET_POSITION_TARGET_GLOBAL_INT capabilities.
 
+MAVLink 2 signing (:meth:`VehicleServer.enable_signing`, ``gcs-sitl
+--signing-key FILE``): everything it sends is signed, and an incoming message
+that is not validly signed (unsigned, wrong key, tampered or replayed) is
+rejected and logged unless it only reads: HEARTBEAT, parameter reads, mission
+downloads (MISSION_REQUEST_LIST, MISSION_REQUEST(_INT), MISSION_ACK),
+TIMESYNC and RADIO_STATUS (:data:`UNSIGNED_READS`).  So commands, mode
+changes, mission uploads and clears, parameter writes, stream-rate requests
+and guided targets need the key, while an unsigned observer may still watch.
+Rejected messages get no reply at all, as ArduPilot does.
+
 Incoming messages are dispatched through a dict keyed by message type;
 anything else (TIMESYNC aside, which is answered) is logged at debug level
 and ignored.  Outgoing messages are encoded once with this vehicle's codec
@@ -29,7 +39,7 @@ and written to every link (telemetry) or to the link a request came on
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_STREAMS", "Telemetry", "VehicleServer"]
+__all__ = ["DEFAULT_STREAMS", "UNSIGNED_READS", "Telemetry", "VehicleServer"]
 
 import logging
 import math
@@ -38,6 +48,7 @@ from dataclasses import dataclass
 
 from gcs_planner.mavlink.link import Link, MavMessage
 from gcs_planner.mavlink.link import mavlink2 as _m
+from gcs_planner.mavlink.signing import LinkSigning, SigningKey, SigningPolicy
 
 from .autopilot import MODES, Autopilot, Event
 from .mission_server import MissionServer, Reply
@@ -70,6 +81,21 @@ _SENSORS = (
     | _m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
 _GUIDED_LIKE = frozenset({1, 10, 11, 12, 13, 15})
+
+#: Message types accepted unsigned while signing is on: they only read.
+UNSIGNED_READS = frozenset(
+    {
+        "HEARTBEAT",
+        "PARAM_REQUEST_LIST",
+        "PARAM_REQUEST_READ",
+        "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST",
+        "MISSION_REQUEST_INT",
+        "MISSION_ACK",
+        "TIMESYNC",
+        "RADIO_STATUS",
+    }
+)
 
 #: Telemetry streamed without any request, message id -> interval (s).
 DEFAULT_STREAMS: dict[int, float] = {
@@ -197,6 +223,9 @@ class VehicleServer:
         self._now_s = boot_s
         self._home_sent = False
         self.ignored: dict[str, int] = {}
+        self._signing: LinkSigning | None = None
+        #: Messages rejected for want of a valid signature, by type.
+        self.rejected_unsigned: dict[str, int] = {}
         self._handlers: dict[str, Callable[[MavMessage, Reply], None]] = {
             "HEARTBEAT": lambda msg, reply: None,
             "COMMAND_LONG": self._on_command,
@@ -240,7 +269,19 @@ class VehicleServer:
 
     # ------------------------------------------------------------------ output
 
+    def enable_signing(self, key: SigningKey) -> None:
+        """Sign everything sent from now on; reject unsigned commanding messages."""
+        self._signing = LinkSigning(SigningPolicy(key=key, require=False), name=f"sysid {self.sysid}")
+        self._signing.configure(self._codec)
+        _log.info("sysid %d: MAVLink 2 signing on (key %s)", self.sysid, key.fingerprint)
+
+    @property
+    def signing(self) -> bool:
+        return self._signing is not None
+
     def _pack(self, msg: MavMessage) -> bytes:
+        if self._signing is not None:
+            self._signing.before_send(self._codec)
         data = msg.pack(self._codec)
         self._codec.seq = (self._codec.seq + 1) % 256
         return data
@@ -284,6 +325,19 @@ class VehicleServer:
             return
         name = msg.get_type()
         handler = self._handlers.get(name)
+        if handler is not None and self._signing is not None and not msg.get_signed() and name not in UNSIGNED_READS:
+            n = self.rejected_unsigned.get(name, 0) + 1
+            self.rejected_unsigned[name] = n
+            if n <= 3 or n % 100 == 0:
+                _log.warning(
+                    "sysid %d: rejected %s from %d/%d: not validly signed (%d so far)",
+                    self.sysid,
+                    name,
+                    msg.get_srcSystem(),
+                    msg.get_srcComponent(),
+                    n,
+                )
+            return
         if handler is None:
             self.ignored[name] = self.ignored.get(name, 0) + 1
             if self.ignored[name] == 1:

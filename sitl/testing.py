@@ -1,23 +1,138 @@
-"""A minimal lock-step ground station for tests of the SITL.
+"""Test helpers for the SITL: a lock-step ground station, a paced simulation
+thread, and a verified upload.
 
-It drives a :class:`~sitl.sim.Simulation` and a link to it in one thread:
-every wait steps the simulation, so tests are deterministic and fast.  This
-is a test helper, not the project's mission client (that lives in
-``gcs_planner.mavlink``).
+:class:`LockstepGcs` drives a :class:`~sitl.sim.Simulation` and a link to it in
+one thread: every wait steps the simulation, so tests are deterministic and
+fast.  :class:`SimThread` runs a simulation paced against the wall clock in a
+background thread, for clients on wall time (the fault proxy, pymavlink).
+:func:`upload_verified` uploads with ``gcs_planner.mavlink.mission_protocol``
+and verifies by download, uploading again after a failed or partial write.
+These are test and benchmark helpers, not the daemon's mission client.
 """
 
 from __future__ import annotations
 
-__all__ = ["LockstepGcs", "loiter_mission"]
+__all__ = ["LockstepGcs", "SimThread", "VerifiedUpload", "loiter_mission", "upload_verified"]
 
+import threading
+import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.mavlink.link import Link, MavMessage
 from gcs_planner.mavlink.link import mavlink2 as _m
+from gcs_planner.mavlink.mission_protocol import (
+    DownloadMachine,
+    MissionItemLike,
+    MissionResult,
+    RetryPolicy,
+    UploadMachine,
+    run,
+    same_mission,
+)
 from gcs_planner.model import Origin
 
+from . import sim as _sim
 from .sim import Simulation
+
+
+class SimThread:
+    """A simulation paced at ``speedup`` times real time in a daemon thread.
+
+    Use as a context manager; :meth:`stop` ends it within a step and closes
+    the simulation's links.
+    """
+
+    def __init__(self, sim: Simulation, *, speedup: float = 1.0) -> None:
+        self.sim = sim
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=_sim.run, kwargs={"sim": sim, "speedup": speedup, "stop": self._stop}, name="sitl", daemon=True
+        )
+
+    def start(self) -> SimThread:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        self.sim.close()
+
+    def __enter__(self) -> SimThread:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VerifiedUpload:
+    """How an upload verified by download ended.
+
+    Attributes
+    ----------
+    ok : bool
+        The downloaded mission equals the uploaded one.
+    attempts : int
+        Upload-and-download rounds used.
+    duration_s : float
+        Wall (clock) time of all rounds.
+    reason : str
+        ``verified``, or why the last round failed.
+    uploads, downloads : tuple of MissionResult
+        Every round's transfer results.
+    """
+
+    ok: bool
+    attempts: int
+    duration_s: float
+    reason: str
+    uploads: tuple[MissionResult, ...]
+    downloads: tuple[MissionResult, ...]
+
+
+def upload_verified(
+    link: Link,
+    items: Sequence[MissionItemLike],
+    *,
+    target_system: int,
+    clock: Callable[[], float] = time.monotonic,
+    policy: RetryPolicy = RetryPolicy(),
+    attempts: int = 3,
+    skip_home: bool = True,
+    own_system: int = 255,
+) -> VerifiedUpload:
+    """Upload ``items``, download, compare; repeat up to ``attempts`` rounds.
+
+    A round counts as verified when the download equals the plan, even if the
+    upload itself reported a failure (a lost final MISSION_ACK); a round whose
+    upload succeeded but whose download differs (a partial write, as on
+    ArduPilot) uploads again.
+    """
+    t0 = clock()
+    ups: list[MissionResult] = []
+    downs: list[MissionResult] = []
+    reason = "no attempt"
+    for n in range(1, max(1, attempts) + 1):
+        up = run(UploadMachine(items, target_system=target_system, own_system=own_system, policy=policy), link, clock)
+        down = run(DownloadMachine(target_system=target_system, own_system=own_system, policy=policy), link, clock)
+        ups.append(up)
+        downs.append(down)
+        if down.ok and same_mission(items, down.items, skip_home=skip_home):
+            return VerifiedUpload(ok=True, attempts=n, duration_s=clock() - t0, reason="verified", uploads=tuple(ups), downloads=tuple(downs))
+        check = f"download {down.reason}" if not down.ok else "downloaded mission differs"
+        reason = f"upload {up.reason}, {check}"
+    return VerifiedUpload(
+        ok=False,
+        attempts=len(ups),
+        duration_s=clock() - t0,
+        reason=f"mission upload to sysid {target_system} failed after {len(ups)} attempt(s): {reason}",
+        uploads=tuple(ups),
+        downloads=tuple(downs),
+    )
 
 
 class LockstepGcs:

@@ -19,6 +19,14 @@ Malformed frames (bad prefix, CRC errors) never reach the caller: ``recv``
 skips them, counts them in ``stats.bad_frames`` and logs them at debug level.
 Messages with unknown ids are returned (type ``UNKNOWN_<id>``) so a dispatcher
 can log and ignore them.
+
+MAVLink 2 signing (:mod:`gcs_planner.mavlink.signing`): give a link a
+:class:`~gcs_planner.mavlink.signing.SigningPolicy` (``signing=`` or
+:meth:`enable_signing`) and it signs everything ``send`` encodes; incoming
+frames are verified (signature first, then the replay check), and with
+``require=True`` whatever is not validly signed is dropped and counted in
+``stats.dropped_unsigned``.  ``write`` sends raw bytes as they are (unsigned
+unless they were signed before).
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from ..errors import LinkError  # noqa: E402
+from .signing import LinkSigning, SignatureVerifier, SigningPolicy  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
 
@@ -83,6 +92,7 @@ class LinkStats:
     sent: int = 0
     received: int = 0
     bad_frames: int = 0
+    dropped_unsigned: int = 0
 
 
 def _codec(source_system: int, source_component: int) -> mavlink2.MAVLink:
@@ -146,6 +156,8 @@ class PymavlinkLink:
         ``/dev/ttyUSB0,57600``.
     source_system, source_component : int
         Identity stamped on every message ``send`` encodes.
+    signing : SigningPolicy, optional
+        Sign what ``send`` encodes and screen what arrives (module docstring).
 
     Raises
     ------
@@ -154,9 +166,17 @@ class PymavlinkLink:
         opened (the OS error is chained).
     """
 
-    def __init__(self, connection: str, *, source_system: int = 255, source_component: int = 190) -> None:
+    def __init__(
+        self,
+        connection: str,
+        *,
+        source_system: int = 255,
+        source_component: int = 190,
+        signing: SigningPolicy | None = None,
+    ) -> None:
         self.connection = connection
         self.stats = LinkStats()
+        self.signing: LinkSigning | None = None
         scheme, _, rest = connection.partition(":")
         try:
             if scheme == "tcpin":
@@ -187,6 +207,16 @@ class PymavlinkLink:
             raise LinkError(f"{connection}: cannot open: {exc}") from exc
         self._conn.mav.robust_parsing = True
         self.mav: mavlink2.MAVLink = self._conn.mav
+        if signing is not None:
+            self.enable_signing(signing)
+
+    def enable_signing(self, policy: SigningPolicy, *, verifier: SignatureVerifier | None = None) -> None:
+        """Sign from now on, and screen incoming frames under ``policy``.
+
+        ``verifier``: one shared by several links (a replay on any is caught).
+        """
+        self.signing = LinkSigning(policy, name=self.connection, verifier=verifier)
+        self.signing.configure(self._conn.mav)
 
     @property
     def address(self) -> tuple[str, int] | None:
@@ -197,7 +227,9 @@ class PymavlinkLink:
         return None
 
     def send(self, msg: MavMessage) -> None:
-        """Encode ``msg`` with this link's identity and send it."""
+        """Encode ``msg`` with this link's identity (and signature) and send it."""
+        if self.signing is not None:
+            self.signing.before_send(self._conn.mav)
         self._conn.mav.send(msg)
         self.stats.sent += 1
 
@@ -222,6 +254,9 @@ class PymavlinkLink:
                     self.stats.bad_frames += 1
                     _log.debug("%s: dropped malformed frame: %s", self.connection, msg.reason)
                     continue
+                if self.signing is not None and not self.signing.admit(msg):
+                    self.stats.dropped_unsigned += 1
+                    continue
                 self.stats.received += 1
                 return msg
             remaining = deadline - time.monotonic()
@@ -233,9 +268,15 @@ class PymavlinkLink:
         self._conn.close()
 
 
-def open_link(connection: str, *, source_system: int = 255, source_component: int = 190) -> PymavlinkLink:
+def open_link(
+    connection: str,
+    *,
+    source_system: int = 255,
+    source_component: int = 190,
+    signing: SigningPolicy | None = None,
+) -> PymavlinkLink:
     """Open a :class:`PymavlinkLink` (see its parameters)."""
-    return PymavlinkLink(connection, source_system=source_system, source_component=source_component)
+    return PymavlinkLink(connection, source_system=source_system, source_component=source_component, signing=signing)
 
 
 # --------------------------------------------------------------------------- in memory
@@ -298,6 +339,12 @@ class MemoryLink:
         self._held: list[_Held] = []
         self.stats = LinkStats()
         self.sent_types: list[str] = []
+        self.signing: LinkSigning | None = None
+
+    def enable_signing(self, policy: SigningPolicy, *, verifier: SignatureVerifier | None = None) -> None:
+        """Sign from now on, and screen incoming frames under ``policy`` (see PymavlinkLink)."""
+        self.signing = LinkSigning(policy, name=f"memory link {self.mav.srcSystem}", verifier=verifier)
+        self.signing.configure(self.mav)
 
     @classmethod
     def pair(
@@ -319,6 +366,8 @@ class MemoryLink:
         self._faults.append(Fault(kind=kind, msg_type=msg_type, count=count, after=after))
 
     def send(self, msg: MavMessage) -> None:
+        if self.signing is not None:
+            self.signing.before_send(self.mav)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.sent_types.append(msg.get_type())
@@ -368,6 +417,9 @@ class MemoryLink:
                 if _is_bad(msg):
                     self.stats.bad_frames += 1
                     _log.debug("memory link: dropped malformed frame: %s", msg.reason)
+                    continue
+                if self.signing is not None and not self.signing.admit(msg):
+                    self.stats.dropped_unsigned += 1
                     continue
                 self.stats.received += 1
                 return msg
