@@ -28,12 +28,14 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator, model_validator
 
-from .errors import ConfigError, ConfigProblem, InputError
+from .errors import ConfigError, ConfigProblem, GcsPlannerError, InputError
+from .mavlink.signing import load_key
 from .geo import geodetic_to_enu, heading_deg_to_course_rad
 from .model import Airframe, Area, Building, Camera, Origin, Scenario, Tracks, VehicleState
 from .settings import (
     AssignmentSettings,
     DaemonSettings,
+    FenceSettings,
     GroupingSettings,
     LinkSettings,
     TrackSettings,
@@ -45,6 +47,7 @@ from .settings import (
 )
 from .city_io import load_mesh_file
 from .sitl_settings import SitlModel, settings_from_model
+from .planning.geofence import Geofence
 from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
 # --------------------------------------------------------------------------- schema
@@ -222,6 +225,15 @@ class MissionsModel(_Section):
     landing: LandingModel = LandingModel()
 
 
+class GeofenceModel(_Section):
+    polygon_m: list[Point2] | None = None
+    grow_m: NonNegReal | None = None
+    alt_min_m: NonNegReal | None = None
+    alt_max_m: PositiveReal | None = None
+    margin_m: NonNegReal = 20.0
+    action: Literal["clip", "refuse"] = "clip"
+
+
 class PlannerModel(_Section):
     groups: Annotated[int, Field(strict=True, ge=1)]
     regroup_period_s: PositiveReal = 60.0
@@ -233,11 +245,15 @@ class PlannerModel(_Section):
     transition: TransitionModel = TransitionModel()
     assignment: AssignmentModel = AssignmentModel()
     missions: MissionsModel = MissionsModel()
+    geofence: GeofenceModel = GeofenceModel()
 
 
 class LinkModel(_Section):
     sysid: Annotated[int, Field(strict=True, ge=1, le=255)] = 255
     heartbeat_timeout_s: PositiveReal = 5.0
+    signing_key: str | None = None
+    require_signing: StrictBool = False
+
 
 
 class TracksModel(_Section):
@@ -619,6 +635,9 @@ def _build(
     )
     targets = _targets(cfg, area, buildings, warnings)
     planner = _planner_settings(cfg.planner)
+    fence = _geofence(cfg, area, add)
+    if problems:
+        return None
     return Scenario(
         name=cfg.name,
         origin=origin,
@@ -637,7 +656,13 @@ def _build(
         city_mesh=mesh,
         line_of_sight_backend=cfg.planner.line_of_sight,
         sitl=settings_from_model(cfg.sitl),
-        link=LinkSettings(sysid=cfg.link.sysid, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s),
+        geofence=fence,
+        link=LinkSettings(
+            sysid=cfg.link.sysid,
+            heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
+            signing_key=_signing_key(cfg.link.signing_key, base_dir, add),
+            require_signing=cfg.link.require_signing,
+        ),
         tracks=TrackSettings(
             timeout_s=cfg.tracks.timeout_s,
             gate_m=cfg.tracks.gate_m,
@@ -647,6 +672,45 @@ def _build(
         ),
         daemon=DaemonSettings(**cfg.daemon.model_dump()),
     )
+
+
+def _geofence(cfg: ConfigModel, area: Area, add: Any) -> Geofence | None:
+    """``planner.geofence``: a polygon, or the area grown so every circle fits (the default)."""
+    g = cfg.planner.geofence
+    r = cfg.airframe.turn_radius_min_m
+    alt = cfg.airframe.altitude_m
+    lo = g.alt_min_m if g.alt_min_m is not None else min(30.0, alt)
+    hi = g.alt_max_m if g.alt_max_m is not None else max(120.0, alt)
+    loc = ("planner", "geofence")
+    try:
+        if g.polygon_m is not None:
+            fence = Geofence(polygon_m=np.array(g.polygon_m), alt_min_m=lo, alt_max_m=hi, margin_m=g.margin_m)
+        else:
+            flight = cfg.planner.loiter.flight_margin_m if cfg.planner.loiter.flight_margin_m is not None else r
+            grow = g.grow_m if g.grow_m is not None else flight + r + g.margin_m
+            fence = Geofence.from_area(area, grow_m=grow, alt_min_m=lo, alt_max_m=hi, margin_m=g.margin_m)
+    except InputError as exc:
+        add((*loc, "polygon_m" if g.polygon_m is not None else "alt_max_m"), str(exc))
+        return None
+    if not lo <= alt <= hi:
+        add(("airframe", "altitude_m"), f"{alt:g} is outside planner.geofence's altitudes [{lo:g}, {hi:g}]")
+    for i, v in enumerate(cfg.vehicles):
+        if v.alt_m is not None and not lo <= v.alt_m <= hi:
+            add(("vehicles", i, "alt_m"), f"{v.alt_m:g} is outside planner.geofence's altitudes [{lo:g}, {hi:g}]")
+    return fence
+
+
+def _signing_key(spec: str | None, base_dir: Path, add: Any) -> str | None:
+    """Check the signing key now (64 hex characters or a readable file), keep the spec."""
+    if spec is None:
+        return None
+    candidate = spec if len(spec) == 64 or Path(spec).is_absolute() else str(base_dir / spec)
+    try:
+        load_key(candidate if Path(candidate).exists() else spec)
+    except GcsPlannerError as exc:
+        add(("link", "signing_key"), str(exc))
+        return None
+    return candidate if Path(candidate).exists() else spec
 
 
 def _preset(section: BaseModel, key: str, preset: str, paper_value: object) -> Any:
@@ -707,6 +771,7 @@ def _planner_settings(p: PlannerModel) -> PlannerSettings:
             approach_m=mi.landing.approach_m,
             approach_alt_m=mi.landing.approach_alt_m,
         ),
+        fence=FenceSettings(action=p.geofence.action),
     )
 
 

@@ -40,6 +40,7 @@ from .mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_
 from .mavlink.mission_job import MissionJob
 from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
 from .model import Plan, Scenario, VehicleState
+from .planning.geofence import check_mission
 from .planning.missions import MissionItem
 from .planning.pipeline import PlanningContext, build_plan
 from .tracks.feed import TrackIngest, TrackSource
@@ -311,7 +312,15 @@ class Daemon:
             key = (float(c.center_m[0]), float(c.center_m[1]), float(c.radius_m), c.direction)
             if not self._changed(rec, key):
                 continue
+            if rec.sysid not in plan.missions:
+                continue  # refused by the planner (geofence): the aircraft keeps its mission
             items = self._prepare(rec, plan.missions[rec.sysid], vs)
+            if self.scenario.geofence is not None:
+                problems = check_mission(items, self.scenario.geofence, origin=self.scenario.origin, vehicle_id=rec.sysid)
+                if problems:
+                    for pr in problems:
+                        _log.warning("sys %d: not uploaded: %s", rec.sysid, pr.message)
+                    continue
             self._start_job(rec, items, key, pnow)
             uploads += 1
         for w in plan.warnings:

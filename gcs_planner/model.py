@@ -36,6 +36,7 @@ if TYPE_CHECKING:  # the plan's later stages are defined by the modules that com
     import trimesh
 
     from .planning.assign import AssignmentResult
+    from .planning.geofence import Geofence
     from .planning.loiter import CircleOverlap, LoiterCircle
     from .planning.missions import MissionItem
     from .planning.transition import Transition
@@ -289,6 +290,7 @@ class Scenario:
     city_mesh: trimesh.Trimesh | None = None
     line_of_sight_backend: str = "auto"
     sitl: SitlSettings = field(default_factory=SitlSettings)
+    geofence: Geofence | None = None
     link: LinkSettings = field(default_factory=LinkSettings)
     tracks: TrackSettings = field(default_factory=TrackSettings)
     daemon: DaemonSettings = field(default_factory=DaemonSettings)

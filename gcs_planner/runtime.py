@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = ["build_daemon", "write_plan_json"]
 
 import json
+import logging
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,11 +20,14 @@ from .errors import GcsPlannerError, LinkError
 from .fleet import Fleet
 from .mavlink.link import Link, PymavlinkLink
 from .mavlink.mission_protocol import RetryPolicy
+from .mavlink.signing import SignatureVerifier, SigningPolicy, load_key
 from .mavlink.tlog import TlogWriter
 from .model import Plan, Scenario
 from .plan_json import plan_to_json
 from .tracks.feed import TrackIngest, open_track_source
 from .tracks.table import TrackTable, TrackTableSettings
+
+_log = logging.getLogger("gcs_planner.daemon")
 
 
 def write_plan_json(scenario: Scenario) -> Callable[[Path, Plan], None]:
@@ -79,6 +83,12 @@ def build_daemon(
     all_links = [*opened, *links]
     if not all_links:
         raise LinkError("no link: give at least one --connect")
+    if scenario.link.signing_key:
+        key = load_key(scenario.link.signing_key)
+        verifier = SignatureVerifier(key, wall_clock=wallclock)  # one for all links: a replay on any is caught
+        for i, link in enumerate(opened):
+            link.enable_signing(SigningPolicy(key=key, require=scenario.link.require_signing, link_id=i % 256), verifier=verifier)
+        _log.info("MAVLink signing on (key %s)%s", key.fingerprint, ", unsigned messages dropped" if scenario.link.require_signing else "")
     d = scenario.daemon
     fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=scenario.link.heartbeat_timeout_s, tlog=writer)
     t = scenario.tracks

@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "AssignmentSettings",
     "DaemonSettings",
+    "FenceSettings",
     "GroupingSettings",
     "LinkSettings",
     "Landing",
@@ -254,6 +255,21 @@ class MissionSettings:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class FenceSettings:
+    """What the planner does with a plan that would leave the geofence.
+
+    Attributes
+    ----------
+    action : "clip" or "refuse"
+        ``clip``: move circles inside and drop transition waypoints outside
+        (the aircraft flies straight to the next one inside); ``refuse``: no
+        mission for a vehicle whose plan breaks the fence.
+    """
+
+    action: Literal["clip", "refuse"] = "clip"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class PlannerSettings:
     """Planner settings (``planner:`` in the config).
 
@@ -279,6 +295,7 @@ class PlannerSettings:
     assignment: AssignmentSettings = field(default_factory=AssignmentSettings)
     missions: MissionSettings = field(default_factory=MissionSettings)
     landing: Landing = field(default_factory=Landing)
+    fence: FenceSettings = field(default_factory=FenceSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -291,10 +308,17 @@ class LinkSettings:
         Our system id (255, as MAVProxy and QGroundControl).
     heartbeat_timeout_s : float
         A vehicle silent this long is lost.
+    signing_key : str or None
+        MAVLink 2 signing key: 64 hex characters or the path of a file holding
+        them (never logged).
+    require_signing : bool
+        Drop unsigned, wrongly signed and replayed messages.
     """
 
     sysid: int = 255
     heartbeat_timeout_s: float = 5.0
+    signing_key: str | None = None
+    require_signing: bool = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -7,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -37,13 +38,17 @@ def test_short_form_against_gcs_sitl_then_sigterm(tmp_path: Path) -> None:
          "--plan-out", str(tmp_path / "plans"), "--json-log", "--tlog", str(tmp_path / "gcs.tlog")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(gcs.stderr.readline, "")), daemon=True)
+    reader.start()
     try:
-        end = time.monotonic() + 40
-        while time.monotonic() < end and len(list((tmp_path / "plans").glob("*.json"))) < 1:
+        end = time.monotonic() + 90
+        while time.monotonic() < end and sum('"event": "upload", "sysid"' in ln and '"ok": true' in ln for ln in list(lines)) < 3:
             time.sleep(0.2)
-        time.sleep(2.0)  # let the uploads finish
         gcs.send_signal(signal.SIGTERM)
-        out, err = gcs.communicate(timeout=20)
+        gcs.wait(timeout=20)
+        reader.join(5)
+        err = "".join(lines)
     finally:
         if gcs.poll() is None:
             gcs.kill()

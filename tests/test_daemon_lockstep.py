@@ -182,3 +182,28 @@ def test_malformed_feed_lines_cost_nothing_else() -> None:
     assert daemon.ingest.stats.malformed == 400
     assert len(daemon.table) >= 0.8 * good
     assert daemon.plans >= 1 and daemon.plan_errors == 0
+
+
+def test_signed_fleet_flies_for_the_keyed_ground_station_only() -> None:
+    from gcs_planner.mavlink.signing import SignatureVerifier, SigningPolicy, parse_key
+
+    key = parse_key("a5" * 32)
+    _, sim, daemon, _, _ = _rig()
+    sim.enable_signing(key)
+    verifier = SignatureVerifier(key, wall_clock=lambda: 1.7e9 + sim.now_s)
+    daemon.fleet.links[0].enable_signing(SigningPolicy(key=key, require=True), verifier=verifier)
+    _run(sim, daemon, 40.0)
+    assert daemon.plans >= 1
+    assert all(r.last_upload.startswith("ok") for r in daemon.fleet.vehicles.values())
+    assert all(m == "AUTO" for m in sim.truth().modes)
+
+
+def test_unsigned_ground_station_cannot_fly_a_signed_fleet() -> None:
+    from gcs_planner.mavlink.signing import parse_key
+
+    _, sim, daemon, _, _ = _rig()
+    sim.enable_signing(parse_key("5a" * 32))
+    _run(sim, daemon, 40.0)
+    # it sees the aircraft (heartbeats and reads are allowed) but every upload is refused
+    assert daemon.fleet.vehicles and all(not r.last_upload.startswith("ok") for r in daemon.fleet.vehicles.values())
+    assert all(m != "AUTO" for m in sim.truth().modes)

@@ -197,3 +197,49 @@ def test_exports_from_the_cli(tmp_path: Path) -> None:
     gj = json.loads((tmp_path / "scene.geojson").read_text())
     assert gj["type"] == "FeatureCollection" and len(gj["features"]) > 200
     assert (tmp_path / "scene.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _inside_fence(plan, s) -> None:
+    from gcs_planner.planning.geofence import check_mission
+
+    for vid, items in plan.missions.items():
+        assert check_mission(items, s.geofence, origin=s.origin, vehicle_id=vid) == ()
+
+
+def test_default_geofence_holds_the_paper_plan() -> None:
+    s = load_scenario(PAPER)
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert len(plan.missions) == 3
+    _inside_fence(plan, s)
+
+
+def test_tight_geofence_clips_circles_and_waypoints() -> None:
+    doc = _doc()
+    doc["planner"]["geofence"] = {"polygon_m": [[-150, -150], [650, -150], [650, 850], [-150, 850]], "margin_m": 10}
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert any("geofence" in w or "moved" in w for w in plan.warnings)
+    for c in plan.circles:
+        assert s.geofence.contains(np.array([c.center_m]), radius_m=c.radius_m)[0]  # (with the margin)
+    _inside_fence(plan, s)
+    assert plan.missions, "clipped, not refused"
+
+
+def test_refusing_geofence_uploads_nothing_outside() -> None:
+    doc = _doc()
+    doc["planner"]["geofence"] = {"polygon_m": [[-150, -150], [650, -150], [650, 850], [-150, 850]], "margin_m": 10,
+                                  "action": "refuse"}
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    _inside_fence(plan, s)
+    assert len(plan.missions) < 3
+    assert any("no mission uploaded" in w for w in plan.warnings)
+
+
+def test_geofence_altitudes_are_checked_in_the_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    doc = _doc()
+    doc["planner"]["geofence"] = {"alt_max_m": 80}
+    cfg = tmp_path / "x.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    assert main(["plan", str(cfg)]) == 2
+    assert "airframe.altitude_m: 100 is outside planner.geofence's altitudes [30, 80]" in capsys.readouterr().err

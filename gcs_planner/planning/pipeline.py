@@ -14,14 +14,16 @@ from __future__ import annotations
 __all__ = ["Clock", "PlanningContext", "build_plan", "previous_targets"]
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..model import Plan, Scenario, Tracks, VehicleState
+from ..mav_enums import MAV_CMD_NAV_WAYPOINT
+from ..model import Grouping, Plan, Scenario, Tracks, VehicleState
 from .assign import assign_groups
+from .geofence import Geofence, check_mission, clip_circles
 from .grouping import group_targets
-from .loiter import LoiterCircle, plan_circles
+from .loiter import LoiterCircle, circle_visibility, plan_circles
 from .missions import MissionItem, build_mission
 from .transition import Transition, plan_transition
 from .visibility import LineOfSight
@@ -151,6 +153,12 @@ def build_plan(
     else:
         circles = (_area_centre_circle(scenario),)
         overlaps = ()
+    fence = scenario.geofence
+    refused: set[int] = set()
+    if fence is not None:
+        circles, refused_groups = _fence_circles(circles, fence, grouping, planned, ctx, scenario, warnings)
+    else:
+        refused_groups = set()
     timing["circles"] = 1e3 * (clock() - t0)
 
     assignment = None
@@ -194,8 +202,11 @@ def build_plan(
 
         t0 = clock()
         for a, tr in zip(assignment.assignments, transitions, strict=True):
+            if a.group_id in refused_groups:
+                refused.add(a.vehicle_id)
+                continue
             flavour = (flavours or {}).get(a.vehicle_id, by_id[a.vehicle_id].flavour)
-            missions[a.vehicle_id] = build_mission(
+            items = build_mission(
                 tr,
                 circle_of[a.group_id],
                 scenario.origin,
@@ -203,7 +214,15 @@ def build_plan(
                 landing=planner.landing,
                 settings=planner.missions,
             )
+            if fence is not None:
+                items = _fence_mission(items, fence, scenario, a.vehicle_id, warnings)
+            if items is None:
+                refused.add(a.vehicle_id)
+                continue
+            missions[a.vehicle_id] = items
         timing["missions"] = 1e3 * (clock() - t0)
+        for vid in sorted(refused):
+            warnings.append(f"vehicle {vid}: no mission uploaded (it would break the geofence); it keeps its current one")
 
     timing["total"] = 1e3 * (clock() - t_start)
     return Plan(
@@ -218,6 +237,63 @@ def build_plan(
         timing_ms=timing,
         warnings=tuple(warnings),
     )
+
+
+def _fence_circles(
+    circles: tuple[LoiterCircle, ...] | Sequence[LoiterCircle],
+    fence: Geofence,
+    grouping: Grouping,
+    planned: Tracks,
+    ctx: PlanningContext,
+    scenario: Scenario,
+    warnings: list[str],
+) -> tuple[tuple[LoiterCircle, ...], set[int]]:
+    """Keep every circle inside the fence: move it (``clip``) or refuse its group."""
+    results, _ = clip_circles(circles, fence)
+    out: list[LoiterCircle] = []
+    refused: set[int] = set()
+    members = {g.id: list(g.members) for g in grouping.groups}
+    for original, res in zip(circles, results, strict=True):
+        if res.circle is None:
+            warnings.append(f"group {original.group}: no loiter circle fits inside the geofence: not planned")
+            refused.add(original.group)
+            out.append(original)
+            continue
+        if res.message:
+            if scenario.planner.fence.action == "refuse":
+                warnings.append(f"group {original.group}: {res.message}; refused (planner.geofence.action: refuse)")
+                refused.add(original.group)
+                out.append(original)
+                continue
+            warnings.append(f"group {original.group}: {res.message}")
+            c = res.circle
+            idx = members.get(c.group)
+            if idx:  # the moved centre's visibility, recomputed
+                v = circle_visibility(np.array([c.center_m]), planned.positions_m[idx], los=ctx.los, airframe=scenario.airframe,
+                                      camera=scenario.camera, samples=scenario.planner.loiter.samples, aim_m=c.aim_m)
+                c = replace(c, visibility=float(v[0]))
+            out.append(c)
+        else:
+            out.append(original)
+    return tuple(out), refused
+
+
+def _fence_mission(
+    items: tuple[MissionItem, ...], fence: Geofence, scenario: Scenario, vehicle_id: int, warnings: list[str]
+) -> tuple[MissionItem, ...] | None:
+    """The last check before a mission leaves the planner (``clip`` drops waypoints outside)."""
+    problems = check_mission(items, fence, origin=scenario.origin, vehicle_id=vehicle_id)
+    if not problems:
+        return items
+    for pr in problems:
+        warnings.append(pr.message)
+    bad = {pr.seq for pr in problems}
+    fatal = any(pr.kind != "item" or items[pr.seq].command != MAV_CMD_NAV_WAYPOINT for pr in problems)
+    if fatal or scenario.planner.fence.action == "refuse":
+        return None
+    kept = [it for it in items if it.seq not in bad]
+    warnings.append(f"vehicle {vehicle_id}: dropped {len(bad)} transition waypoint(s) outside the geofence")
+    return tuple(replace(it, seq=i) for i, it in enumerate(kept))
 
 
 def _area_centre_circle(scenario: Scenario) -> LoiterCircle:
