@@ -26,12 +26,13 @@ import numpy as np
 
 from gcs_planner.geo import geodetic_to_enu, heading_deg_to_course_rad
 from gcs_planner.mavlink.link import Link
+from gcs_planner.mavlink.signing import SignatureVerifier, SigningKey, SigningPolicy
 from gcs_planner.model import Scenario, VehicleState
 from gcs_planner.sitl_settings import SitlSettings
 
 from .autopilot import MODE_NAMES, MODES, Autopilot, Kinematics, demands_to_arrays
 from .clock import RealTimePacer, SimClock
-from .dynamics import Commands, FleetState, Limits, ground_velocity, step
+from .dynamics import G_M_S2, Commands, FleetState, Limits, ground_velocity, step
 from .fastgeo import EnuToGeodetic
 from .gmti import GmtiSensor, TrackFeed
 from .guidance import bank_from_lateral_accel, climb_demand, l1_loiter, l1_waypoint
@@ -112,6 +113,11 @@ class Simulation:
         Simulate the targets and the GMTI sensor.
     speedup : float
         Only reported (``SIM_SPEEDUP``).
+    limit_turn_radius : bool
+        Also limit every bank demand so that the turn radius at the current
+        airspeed is at least ``airframe.turn_radius_min_m`` (the bank limit
+        alone allows tighter turns below the maximum speed).  Off by default,
+        as in ArduPlane; the Monte Carlo turns it on.
     """
 
     def __init__(
@@ -123,6 +129,7 @@ class Simulation:
         los: LosFn | None = None,
         world: bool = True,
         speedup: float = 1.0,
+        limit_turn_radius: bool = False,
     ) -> None:
         self.scenario = scenario
         self.settings = settings
@@ -183,6 +190,8 @@ class Simulation:
             roll_max_rad=math.radians(self.params[0]["ROLL_LIMIT_DEG"]),
         )
         self._nav = demands_to_arrays([])
+        self._turn_radius_limit_m = a.turn_radius_min_m if limit_turn_radius else None
+        self._roll_override = np.full(n, np.nan)
         self._wind_key: tuple[float, float] | None = None
         self._wind_m_s = np.zeros(2)
         self._touchdown = np.zeros(n, bool)
@@ -217,6 +226,7 @@ class Simulation:
         self._gmti_period_s = 1.0 / settings.gmti.rate_hz
         self._next_scan_s = 0.0
         self._lock = threading.Lock()
+        self._signing_key: SigningKey | None = None
 
     # ------------------------------------------------------------------ wiring
 
@@ -231,9 +241,46 @@ class Simulation:
         """Serve ``link``: vehicles (indices; default all) send on it and read from it."""
         idx = range(len(self.servers)) if vehicles is None else vehicles
         servers = [self.servers[i] for i in idx]
+        if self._signing_key is not None:
+            self._screen(link)
         for s in servers:
             s.links.append(link)
         self._inputs.append((link, servers))
+
+    def command_roll(self, roll_rad: np.ndarray) -> None:
+        """Direct bank demands (rad, positive right; NaN: the autopilot's own), per vehicle.
+
+        They replace the lateral guidance from the next navigation tick on
+        (speed and altitude are still held by the autopilot), within the bank
+        limits.  For guidance laws computed outside the autopilot, such as the
+        paper's tree search in the Monte Carlo.
+        """
+        roll = np.asarray(roll_rad, dtype=float).reshape(-1)
+        if roll.shape != self._roll_override.shape:
+            raise ValueError(f"expected {len(self._roll_override)} bank demands, got {roll.shape}")
+        self._roll_override = roll.copy()
+
+    def enable_signing(self, key: SigningKey) -> None:
+        """MAVLink 2 signing for every vehicle and link, attached or to come.
+
+        Vehicles sign what they send and reject commanding messages that are
+        not validly signed (see :mod:`sitl.server`).
+        """
+        self._signing_key = key
+        self._verifier = SignatureVerifier(key)
+        for srv in self.servers:
+            srv.enable_signing(key)
+        for link, _ in self._inputs:
+            self._screen(link)
+
+    def _screen(self, link: Link) -> None:
+        assert self._signing_key is not None
+        enable = getattr(link, "enable_signing", None)
+        if enable is None:
+            raise TypeError(f"{type(link).__name__} cannot verify signatures")
+        # the link verifies and marks msg.get_signed(), the vehicles decide per type; one
+        # verifier for every link, so a frame captured on one is a replay on all
+        enable(SigningPolicy(key=self._signing_key, require=False), verifier=self._verifier)
 
     def add_feed(self, feed: TrackFeed) -> None:
         """Publish GMTI records to ``feed``."""
@@ -352,7 +399,14 @@ class Simulation:
             err = np.mod(arr["heading"][st] - s.psi_rad[st] + np.pi, 2 * np.pi) - np.pi
             lat[st] = _HEADING_GAIN_1_S * err * np.maximum(s.airspeed_m_s[st], 1.0)
         roll_max = np.radians([p["ROLL_LIMIT_DEG"] for p in ps])
-        arr["roll"] = np.clip(bank_from_lateral_accel(lat, math.pi / 2), -roll_max, roll_max)
+        if self._turn_radius_limit_m is not None:
+            v = np.maximum(s.airspeed_m_s, 1.0)
+            roll_max = np.minimum(roll_max, np.arctan(v * v / (G_M_S2 * self._turn_radius_limit_m)))
+        roll = bank_from_lateral_accel(lat, math.pi / 2)
+        override = np.isfinite(self._roll_override)
+        if override.any():
+            roll = np.where(override, self._roll_override, roll)
+        arr["roll"] = np.clip(roll, -roll_max, roll_max)
         speed_lo = np.array([p["AIRSPEED_MIN"] for p in ps])
         speed_hi = np.array([p["AIRSPEED_MAX"] for p in ps])
         arr["speed"] = np.clip(arr["speed"], speed_lo, speed_hi)

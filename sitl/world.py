@@ -148,13 +148,17 @@ def _hide_spots(
     cand = pos[:, None, :] + np.stack([r * np.cos(a), r * np.sin(a)], axis=2)
     flat = cand.reshape(-1, 2)
     start = np.repeat(pos, _CANDIDATES, axis=0)
-    ok = ground.free(flat) & ground.clear_path(start, flat)
+    free = ground.free(flat)
     eye = np.repeat(nearest, _CANDIDATES, axis=0)
     ground_pts = np.column_stack([flat, np.full(len(flat), 1.0)])
     hidden = np.zeros(len(flat), bool)
-    if ok.any():
-        hidden[ok] = los(eye[ok], ground_pts[ok])
-    good = (ok & hidden).reshape(s, _CANDIDATES)
+    if free.any():
+        hidden[free] = los(eye[free], ground_pts[free])
+    # the path test (the costly one) only for free, hidden candidates: same result
+    good = free & hidden
+    if good.any():
+        good[good] = ground.clear_path(start[good], flat[good])
+    good = good.reshape(s, _CANDIDATES)
     dist = np.where(good, r, np.inf)
     best = np.argmin(dist, axis=1)
     has = np.isfinite(dist[np.arange(s), best])

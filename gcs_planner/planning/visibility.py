@@ -578,6 +578,7 @@ def boresight_max_coverage(
     los: LineOfSight | None = None,
     refine_iterations: int = 2,
     chunk: int = 64,
+    joint: bool = False,
 ) -> np.ndarray:
     """Boresights that put as many targets as possible inside each camera cone.
 
@@ -599,6 +600,14 @@ def boresight_max_coverage(
     refine_iterations : int
     chunk : int
         UAVs handled per block (bounds the (chunk, n + 1, n) work array).
+    joint : bool
+        Aim the cameras together, to hold as many targets as possible in the
+        union of the cones: the UAVs are aimed one after another, each
+        counting only the targets no earlier UAV holds (or, when their union
+        is larger, the independent aims are kept), then each is re-aimed once
+        given all the others (kept when the union does not shrink).  The union
+        is never smaller than with independent aims.  Without it every UAV is
+        aimed on its own.
 
     Returns
     -------
@@ -640,4 +649,58 @@ def boresight_max_coverage(
             axis[better] = new[better]
             count = np.where(better, new_count, count)
         best[sl] = axis
+    if joint and len(uav) > 1:
+        return _joint_coverage(centroid_dir, unit, usable, cos_half, refine_iterations, start=best)
     return best
+
+
+def _aim_one(centroid_dir: np.ndarray, u: np.ndarray, ok: np.ndarray, cos_half: float, refine_iterations: int) -> np.ndarray:
+    """One UAV's axis holding most of the ``ok`` targets (the search of :func:`boresight_max_coverage`).
+
+    ``centroid_dir`` (3,), ``u`` (n, 3) unit directions to the targets, ``ok`` (n,) bool.
+    """
+    cands = np.concatenate([centroid_dir[None, :], u], axis=0)
+    zero = np.linalg.norm(cands, axis=1) == 0
+    cands[zero] = [0.0, 0.0, -1.0]
+    held = (cands @ u.T >= cos_half) & ok[None, :]
+    counts = held.sum(axis=1)
+    pick = int(counts.argmax())
+    axis, count = cands[pick], int(counts[pick])
+    for _ in range(refine_iterations):
+        inside = (u @ axis >= cos_half) & ok
+        mean = inside.astype(float) @ u
+        norm = float(np.linalg.norm(mean))
+        if norm == 0:
+            break
+        new = mean / norm
+        new_count = int(((u @ new >= cos_half) & ok).sum())
+        if new_count >= count:
+            axis, count = new, new_count
+    return axis
+
+
+def _joint_coverage(
+    centroid_dir: np.ndarray, unit: np.ndarray, usable: np.ndarray, cos_half: float, refine_iterations: int,
+    *, start: np.ndarray,
+) -> np.ndarray:
+    """Greedy aiming, or the independent ``start`` axes when their union is larger, then one round
+    of coordinate ascent on the number of targets in the union of the cones (never below ``start``'s)."""
+    a = len(centroid_dir)
+    axes = np.empty((a, 3))
+    held = np.zeros(usable.shape, dtype=bool)  # (a, n): in UAV i's cone and usable from it
+    for i in range(a):
+        ok = usable[i] & ~held.any(axis=0)
+        axes[i] = _aim_one(centroid_dir[i], unit[i], ok, cos_half, refine_iterations)
+        held[i] = (unit[i] @ axes[i] >= cos_half) & usable[i]
+    union = int(held.any(axis=0).sum())
+    held0 = (np.einsum("ank,ak->an", unit, start) >= cos_half) & usable
+    if int(held0.any(axis=0).sum()) > union:
+        axes, held, union = start.copy(), held0, int(held0.any(axis=0).sum())
+    for i in range(a):
+        others = np.delete(held, i, axis=0).any(axis=0)
+        axis = _aim_one(centroid_dir[i], unit[i], usable[i] & ~others, cos_half, refine_iterations)
+        mine = (unit[i] @ axis >= cos_half) & usable[i]
+        new_union = int((mine | others).sum())
+        if new_union >= union:
+            axes[i], held[i], union = axis, mine, new_union
+    return axes
