@@ -207,3 +207,21 @@ def test_unsigned_ground_station_cannot_fly_a_signed_fleet() -> None:
     # it sees the aircraft (heartbeats and reads are allowed) but every upload is refused
     assert daemon.fleet.vehicles and all(not r.last_upload.startswith("ok") for r in daemon.fleet.vehicles.values())
     assert all(m != "AUTO" for m in sim.truth().modes)
+
+
+def test_rebooted_aircraft_gets_its_mission_again() -> None:
+    """The aircraft restart: a fresh simulation (boot time from zero, no mission) on the same link."""
+    scenario, sim, daemon, feed, vehicle = _rig(regroup_period_s=1000.0)
+    _run(sim, daemon, 40.0)
+    assert all(r.last_upload.startswith("ok") for r in daemon.fleet.vehicles.values())
+    jobs = {s: r.job for s, r in daemon.fleet.vehicles.items()}
+    rebooted = Simulation(scenario, scenario.sitl, world=True)
+    rebooted.add_feed(feed)
+    rebooted.attach(vehicle)
+    t0 = sim.now_s
+    daemon.clock = daemon.protocol_clock = lambda: t0 + rebooted.now_s
+    _run(rebooted, daemon, 30.0)
+    for sysid, rec in daemon.fleet.vehicles.items():
+        assert rec.telemetry.reboots == 1
+        assert rec.job is not jobs[sysid] and rec.last_upload.startswith("ok"), "uploaded again after the reboot"
+    assert all(m == "AUTO" for m in rebooted.truth().modes)
