@@ -31,6 +31,7 @@ from .vehicle import CommandMachine, set_mode_command
 
 M = mavlink2
 _log = logging.getLogger(__name__)
+_SET_CURRENT_RESEND_S = 0.3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -266,7 +267,8 @@ class MissionJob:
                 own_system=self.own_system,
             )
             return self._machine.start(now_s)
-        self._deadline = now_s + self.policy.timeout_s
+        # idempotent and confirmed by the next MISSION_CURRENT: resend sooner than a transfer would
+        self._deadline = now_s + min(self.policy.timeout_s, _SET_CURRENT_RESEND_S)
         return [M.MAVLink_mission_set_current_message(self.target_system, self.target_component, self.first_seq)]
 
     def _mode(self, now_s: float) -> list[MavMessage]:
