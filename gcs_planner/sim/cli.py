@@ -1,0 +1,192 @@
+"""``gcs-planner montecarlo``: the closed-loop Monte Carlo of the paper's Figure 8 (terminal edge).
+
+    gcs-planner montecarlo [CONFIG] --maps 100 --minutes 10 --seed 1 [--workers N]
+                           [--scheduler tcp://HOST:8786] --out DIR [--quiet]
+                           [--guidance mission|tree] [--buildings N] [--fov DEG]
+
+Writes ``DIR/summary.json``, ``DIR/figure8.png`` and ``DIR/maps/map-NNN.{npz,json}``
+(plus ``.png`` snapshots of the first maps).
+"""
+
+from __future__ import annotations
+
+__all__ = ["add_montecarlo_parser", "montecarlo_settings", "run_montecarlo", "run_to_directory"]
+
+import argparse
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_planner.config import load_scenario
+from gcs_planner.errors import ConfigError, GcsPlannerError
+from gcs_planner.model import Scenario
+
+from .export import map_paths, summary_document, write_map, write_summary
+from .metrics import summarise
+from .montecarlo import STAGES, MapResult
+from .plots import plot_figure8, plot_snapshot
+from .runner import run_maps
+from .settings import MonteCarloSettings, RandomCitySpec
+
+_DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
+
+
+def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``montecarlo`` sub-command to an ``argparse`` sub-parsers object."""
+    p = subparsers.add_parser(
+        "montecarlo",
+        help="closed-loop Monte Carlo over random maps (the paper's Figure 8)",
+        description="Fly the planner in closed loop over random cities with moving, evasive targets seen "
+        "through a GMTI sensor, and report the proportion of targets inside the cameras' field of view.",
+    )
+    p.add_argument("config", nargs="?", default=None, help=f"scenario config (default {_DEFAULT_CONFIG.name})")
+    p.add_argument("--maps", type=int, default=100, help="random maps (default 100)")
+    p.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per map (default 10)")
+    p.add_argument("--seed", type=int, default=1, help="run seed (default 1)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://HOST:8786")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--guidance", choices=("mission", "tree"), default="mission",
+                   help="mission: fly the uploaded missions in AUTO (default); tree: the paper's tree law every dt")
+    p.add_argument("--buildings", type=int, default=None, help="buildings per random city (default: the config's, else 40)")
+    p.add_argument("--fov", type=float, default=None, help="camera fov_deg (default: the config's)")
+    p.add_argument("--evasion-trigger", choices=("nadir", "camera"), default="nadir",
+                   help="what makes evasive targets flee: the SITL's nadir camera (default) or the cameras as pointed")
+    p.add_argument("--snapshots", type=int, default=3, help="maps with a PNG snapshot (default 3)")
+    return p
+
+
+def montecarlo_settings(args: argparse.Namespace, scenario: Scenario) -> MonteCarloSettings:
+    """The run's settings from the options (and the config's random city size)."""
+    count = args.buildings
+    if count is None:
+        count = sum(1 for b in scenario.buildings if b.name.startswith("random[")) or RandomCitySpec().count
+    return MonteCarloSettings(
+        maps=args.maps,
+        minutes=args.minutes,
+        seed=args.seed,
+        guidance=args.guidance,
+        city=RandomCitySpec(count=count),
+        targets_inside=len(scenario.targets) or MonteCarloSettings().targets_inside,
+        evasion_trigger=args.evasion_trigger,
+        snapshots=args.snapshots,
+    )
+
+
+def _config_record(path: Path, scenario: Scenario, settings: MonteCarloSettings) -> dict[str, Any]:
+    p = scenario.planner
+    return {
+        "path": str(path),
+        "name": scenario.name,
+        "area": {"x_m": [scenario.area.x_min_m, scenario.area.x_max_m], "y_m": [scenario.area.y_min_m, scenario.area.y_max_m]},
+        "camera": {"fov_deg": scenario.camera.fov_deg, "range_max_m": scenario.camera.range_max_m, "boresight": scenario.camera.boresight},
+        "airframe": asdict(scenario.airframe),
+        "vehicles": len(scenario.vehicles),
+        "planner": {
+            "groups": p.groups,
+            "regroup_period_s": p.regroup_period_s,
+            "grouping_refine": p.grouping.refine,
+            "loiter_method": p.loiter.method,
+            "transition_method": p.transition.method,
+            "tree": {"n_s": p.transition.tree_branches, "dt_s": p.transition.tree_step_s, "N": p.transition.tree_horizon,
+                     "alpha": p.transition.tree_alpha},
+        },
+        "sitl_targets": asdict(scenario.sitl.targets),
+        "sitl_gmti": asdict(scenario.sitl.gmti),
+        "montecarlo": asdict(settings),
+    }
+
+
+def run_to_directory(
+    scenario: Scenario,
+    settings: MonteCarloSettings,
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    config_path: Path = _DEFAULT_CONFIG,
+    quiet: bool = True,
+) -> dict[str, Any]:
+    """Run the maps and write every file; returns the summary document."""
+    out = Path(out)
+    (out / "maps").mkdir(parents=True, exist_ok=True)
+
+    def write(r: MapResult) -> None:
+        write_map(out, r)
+        if r.snapshot is not None:
+            plot_snapshot(r.snapshot, map_paths(out, r.index)[2], title=f"map {r.index:03d}, t = {r.t_s[-1] / 60:.0f} min, "
+                          f"{100 * r.mean:.1f}% seen on average")
+
+    t0 = time.perf_counter()
+    if quiet:
+        results = run_maps(scenario, settings, workers=workers, scheduler=scheduler, on_result=write)
+    else:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        with Progress(
+            TextColumn("maps"), BarColumn(), MofNCompleteColumn(), TextColumn("mean {task.fields[mean]}"),
+            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), transient=False,
+        ) as bar:
+            task = bar.add_task("maps", total=settings.maps, mean="-")
+            means: list[float] = []
+
+            def step(r: MapResult) -> None:
+                write(r)
+                means.append(r.mean)
+                bar.update(task, advance=1, mean=f"{100 * float(np.nanmean(means)):.1f}%")
+
+            results = run_maps(scenario, settings, workers=workers, scheduler=scheduler, on_result=step)
+    wall = time.perf_counter() - t0
+    summary = summarise(results[0].t_s, np.stack([r.fraction for r in results]))
+    doc = summary_document(summary, results, config=_config_record(config_path, scenario, settings), wall_s=wall,
+                           extra={"guidance": settings.guidance, "stages": list(STAGES)})
+    write_summary(out, doc)
+    plot_figure8(summary, out / "figure8.png", title=f"{len(results)} maps, guidance {settings.guidance}, "
+                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg")
+    return doc
+
+
+def run_montecarlo(args: argparse.Namespace) -> int:
+    """Run ``gcs-planner montecarlo``; returns the exit status (0, or 2 for a user's mistake)."""
+    path = Path(args.config) if args.config else _DEFAULT_CONFIG
+    try:
+        scenario = load_scenario(path)
+        if args.maps < 1 or args.minutes <= 0:
+            raise GcsPlannerError("--maps must be at least 1 and --minutes positive")
+        if args.fov is not None:
+            if not 0 < args.fov <= 180:
+                raise GcsPlannerError(f"--fov {args.fov:g}: must be in (0, 180]")
+            scenario = replace(scenario, camera=replace(scenario.camera, fov_deg=args.fov))
+        settings = montecarlo_settings(args, scenario)
+        doc = run_to_directory(scenario, settings, args.out, workers=args.workers, scheduler=args.scheduler,
+                               config_path=path, quiet=args.quiet)
+    except ConfigError as exc:
+        for line in str(exc).splitlines():
+            print(line, file=sys.stderr)
+        return 2
+    except (GcsPlannerError, OSError) as exc:
+        print(f"gcs-planner montecarlo: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"{args.maps} maps x {args.minutes:g} min ({settings.guidance}): mean {100 * doc['mean']:.1f}%, "
+        f"3-sigma lower bound {100 * doc['lower_3sigma']:.1f}% (paper: 80% / 50%), "
+        f"built-up {100 * doc['built_fraction']['mean']:.1f}%, {doc['wall_s']:.0f} s; wrote {args.out}"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry point (until ``gcs-planner`` has the sub-command)."""
+    parser = argparse.ArgumentParser(prog="gcs-planner")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_montecarlo_parser(sub)
+    return run_montecarlo(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

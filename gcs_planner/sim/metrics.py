@@ -1,0 +1,95 @@
+"""The Figure 8 statistics over maps (pure).
+
+Per map and second, the visible fraction is ``|visible & in_area| / |in_area|``
+(NaN when no target is inside).  Over maps, per second: the mean, the standard
+deviation and the 3-sigma lower bound ``mean - 3 std`` (the paper's Figure 8).
+Overall: the same three numbers over every (map, second) sample.
+"""
+
+from __future__ import annotations
+
+__all__ = ["Summary", "summarise", "visible_fraction"]
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Summary:
+    """Statistics of a run.
+
+    Attributes
+    ----------
+    mean, std, lower_3sigma : float
+        Over every (map, second) sample.
+    t_s : (T,) float, s
+    per_second_mean, per_second_std, per_second_lower_3sigma : (T,) float
+        Over maps, per second (population standard deviation).
+    per_map_mean : (M,) float
+        Each map's mean over its seconds.
+    """
+
+    mean: float
+    std: float
+    lower_3sigma: float
+    t_s: np.ndarray
+    per_second_mean: np.ndarray
+    per_second_std: np.ndarray
+    per_second_lower_3sigma: np.ndarray
+    per_map_mean: np.ndarray
+
+
+def visible_fraction(visible: np.ndarray, in_area: np.ndarray) -> np.ndarray:
+    """Per-second visible fraction of the targets inside the area.
+
+    Parameters
+    ----------
+    visible, in_area : (T, n) bool
+
+    Returns
+    -------
+    (T,) float
+        NaN where no target is inside.
+    """
+    n_in = in_area.sum(axis=1)
+    hits = (visible & in_area).sum(axis=1)
+    out = np.full(len(n_in), np.nan)
+    ok = n_in > 0
+    out[ok] = hits[ok] / n_in[ok]
+    return out
+
+
+def summarise(t_s: np.ndarray, fractions: np.ndarray) -> Summary:
+    """Statistics of per-map, per-second fractions.
+
+    Parameters
+    ----------
+    t_s : (T,) float, s
+    fractions : (M, T) float
+        NaN samples are left out.
+
+    Returns
+    -------
+    Summary
+    """
+    f = np.asarray(fractions, dtype=float).reshape(len(fractions), -1)
+    with warnings.catch_warnings():  # all-NaN columns give NaN, as they should
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ps_mean = np.nanmean(f, axis=0)
+        ps_std = np.nanstd(f, axis=0)
+        per_map = np.nanmean(f, axis=1)
+    good = f[np.isfinite(f)]
+    mean = float(good.mean()) if good.size else float("nan")
+    std = float(good.std()) if good.size else float("nan")
+    return Summary(
+        mean=mean,
+        std=std,
+        lower_3sigma=mean - 3.0 * std,
+        t_s=np.asarray(t_s, dtype=float),
+        per_second_mean=ps_mean,
+        per_second_std=ps_std,
+        per_second_lower_3sigma=ps_mean - 3.0 * ps_std,
+        per_map_mean=per_map,
+    )

@@ -1,0 +1,557 @@
+"""One map of the closed-loop Monte Carlo (issue 7, the paper's section 4).
+
+Per map, everything drawn from the map's own seed
+(``SeedSequence(run_seed, spawn_key=(map,))``, so results do not depend on how
+maps are spread over workers):
+
+* a random city (:func:`gcs_planner.planning.city.random_buildings`) in the
+  operational area;
+* a target population on free ground in the area grown by
+  ``population_margin_m``, sized so that about ``targets_inside`` are inside
+  (the paper's Figure 2: 424 of 1,000 inside); the targets move with the SITL
+  world (:class:`sitl.world.World`: wandering, evasive ``hide`` policy), so they
+  drift in and out of the area.  Their evasion is triggered by what the
+  cameras really see (the camera model with the current boresights);
+* the aircraft: :class:`sitl.sim.Simulation` without MAVLink links (its
+  dynamics, guidance and autopilot), starting at the configured poses with
+  random headings (the paper: "chosen randomly");
+* the GMTI sensor (:class:`sitl.gmti.GmtiSensor`) scans the population every
+  second; its records are the only thing the planner sees.
+
+Every ``regroup_period_s`` the records of the last ``timeout_s`` seconds go
+through the feed's wire format (JSON lines, :func:`gcs_planner.tracks.gmti.parse_line`)
+into a :class:`~gcs_planner.tracks.table.TrackTable`, and
+:func:`~gcs_planner.planning.pipeline.build_plan` plans.  Feeding only that
+window gives the table it would hold if fed every scan: every GMTI report
+carries a track id, and after pruning a table holds exactly the tracks
+reported in the last ``timeout_s`` with their newest report.
+
+Guidance ``mission``: each plan's mission (ArduPilot flavour) is validated
+item by item as the SITL's mission server does (:func:`sitl.mission.item_from_message`),
+installed, set to item 1 and flown in AUTO.  Guidance ``tree``: every ``dt``
+the paper's tree search (:func:`~gcs_planner.planning.transition.tree_decision`)
+picks a branch towards the assigned circle and its bank angle is commanded
+(:meth:`sitl.sim.Simulation.command_roll`).  In both, the SITL limits banks to
+the minimum turn radius at the current airspeed.
+
+Cameras are pointed every second from the latest GMTI scan (the detections
+whose track ids are in the vehicle's group): ``camera.boresight: centroid`` at
+their centroid on the ground (the plan's centroid when none is detected),
+``max_coverage`` by :func:`~gcs_planner.planning.visibility.boresight_max_coverage`.
+
+The metric, judged from ground truth every second with the camera model
+(:func:`~gcs_planner.planning.visibility.camera_visible`): the fraction of the
+targets inside the area that some UAV's camera sees.  It is computed on the
+float32 values exported, so anyone can recompute it from the exports alone
+(:mod:`.export`).
+"""
+
+from __future__ import annotations
+
+__all__ = ["MapResult", "StageClock", "map_seed_sequence", "run_map"]
+
+import io
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from gcs_planner.errors import GcsPlannerError
+from gcs_planner.geo import geodetic_to_enu
+from gcs_planner.mavlink.link import mavlink2 as _m
+from gcs_planner.model import Area, Building, Plan, Scenario, Tracks, VehicleState
+from gcs_planner.planning.city import random_buildings, sample_free_ground
+from gcs_planner.planning.missions import MissionItem
+from gcs_planner.planning.pipeline import PlanningContext, build_plan
+from gcs_planner.planning.transition import build_tree, tree_decision
+from gcs_planner.planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
+from gcs_planner.tracks.gmti import Detection, parse_line, split_lines
+from gcs_planner.tracks.table import TrackReport, TrackTable
+from sitl.autopilot import MODES
+from sitl.dynamics import G_M_S2
+from sitl.gmti import GmtiSensor, encode_records
+from sitl.mission import item_from_message
+from sitl.sim import Simulation
+from sitl.world import World, nadir_camera_visible
+
+from .metrics import visible_fraction
+from .settings import MonteCarloSettings
+
+Clock = Callable[[], float]
+
+STAGES = ("setup", "aircraft", "targets", "gmti", "planning", "camera", "judge", "export")
+"""Stages timed per map (seconds of wall time in :attr:`MapResult.timing_s`)."""
+
+_DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class MapResult:
+    """What one map returns (picklable; files are written by the caller).
+
+    Attributes
+    ----------
+    index : int
+    t_s : (T,) float, s
+    fraction : (T,) float
+        Visible targets inside the area / targets inside the area (NaN when none is inside).
+    n_inside : (T,) int
+    mean : float
+        Mean of ``fraction`` over the seconds.
+    built_fraction : float
+        Footprint area / operational area.
+    n_targets : int
+        Population size.
+    timing_s : dict of str to float
+        Wall time per stage (:data:`STAGES`).
+    plan_timing_ms : dict of str to float
+        ``build_plan``'s own stage times, summed over the map's plans.
+    plans : int
+    plan_failures : int
+    npz : bytes
+        ``maps/map-NNN.npz`` (compressed).
+    meta : dict
+        ``maps/map-NNN.json``.
+    snapshot : dict or None
+        Data for the ``maps/map-NNN.png`` snapshot (the first maps only).
+    """
+
+    index: int
+    t_s: np.ndarray
+    fraction: np.ndarray
+    n_inside: np.ndarray
+    mean: float
+    built_fraction: float
+    n_targets: int
+    timing_s: dict[str, float]
+    plan_timing_ms: dict[str, float]
+    plans: int
+    plan_failures: int
+    npz: bytes
+    meta: dict[str, Any]
+    snapshot: dict[str, Any] | None
+
+
+class StageClock:
+    """Accumulates wall time per stage (mutable; the clock is passed in)."""
+
+    def __init__(self, clock: Clock) -> None:
+        self._clock = clock
+        self.totals = {s: 0.0 for s in STAGES}
+        self._stage: str | None = None
+        self._t0 = 0.0
+
+    def start(self, stage: str) -> None:
+        now = self._clock()
+        if self._stage is not None:
+            self.totals[self._stage] += now - self._t0
+        self._stage, self._t0 = stage, now
+
+    def stop(self) -> None:
+        self.start(self._stage or "setup")
+        self._stage = None
+
+
+def map_seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
+    """The seed sequence of map ``index`` (independent of the number of workers)."""
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+# --------------------------------------------------------------------------- set-up
+
+
+def _built_fraction(buildings: tuple[Building, ...], area: Area) -> float:
+    if not buildings:
+        return 0.0
+    union = shapely.union_all([Polygon(b.footprint_m) for b in buildings])
+    box = shapely.box(area.x_min_m, area.y_min_m, area.x_max_m, area.y_max_m)
+    return float(union.intersection(box).area / box.area)
+
+
+def _population(settings: MonteCarloSettings) -> int:
+    """Population size: ``targets_inside / inside_share``."""
+    return max(1, int(round(settings.targets_inside / settings.inside_share)))
+
+
+def _vehicles(base: Scenario, rng: np.random.Generator, random_headings: bool) -> tuple[VehicleState, ...]:
+    vs = base.vehicles
+    if random_headings:
+        courses = rng.uniform(-math.pi, math.pi, len(vs))
+        vs = tuple(replace(v, course_rad=float(c), flavour="ardupilot") for v, c in zip(vs, courses, strict=True))
+    return tuple(replace(v, flavour="ardupilot") for v in vs)
+
+
+# --------------------------------------------------------------------------- GMTI ingest
+
+
+def _reports(records: list[dict[str, Any]], origin: Any) -> list[TrackReport]:
+    """Records through the feed's wire format into track reports (the planner's ingest)."""
+    dets = [
+        d
+        for chunk in encode_records(records)
+        for line in split_lines(chunk)
+        if isinstance(d := parse_line(line), Detection)
+    ]
+    if not dets:
+        return []
+    lat = np.array([d.lat_deg for d in dets])
+    lon = np.array([d.lon_deg for d in dets])
+    e, n, _ = geodetic_to_enu(lat, lon, np.zeros(len(dets)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
+    e, n = np.atleast_1d(e), np.atleast_1d(n)
+    return [
+        TrackReport(t_s=d.t_s, track_id=d.track_id, position_m=(float(x), float(y)), velocity_m_s=(d.ve_m_s, d.vn_m_s))
+        for d, x, y in zip(dets, e.tolist(), n.tolist(), strict=True)
+    ]
+
+
+def _scan_picture(records: list[dict[str, Any]], origin: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The latest scan's detections as arrays (track ids (m,), ENU xy (m, 2)) for the gimbals."""
+    det = [r for r in records if r.get("kind") == "detection"]
+    if not det:
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    ids = np.array([r["id"] for r in det], np.int64)
+    lat = np.array([r["lat_deg"] for r in det])
+    lon = np.array([r["lon_deg"] for r in det])
+    e, n, _ = geodetic_to_enu(lat, lon, np.zeros(len(det)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
+    return ids, np.column_stack([np.atleast_1d(e), np.atleast_1d(n)])
+
+
+# --------------------------------------------------------------------------- plan -> aircraft
+
+
+def _stored_items(items: tuple[MissionItem, ...]) -> tuple[Any, ...]:
+    """Mission items as the SITL stores them (item 0, home, is discarded as ArduPlane does)."""
+    out = []
+    for it in items:
+        if it.seq == 0:
+            continue
+        msg = _m.MAVLink_mission_item_int_message(
+            1, 1, it.seq, it.frame, it.command, it.current, it.autocontinue,
+            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, it.mission_type,
+        )
+        stored, result = item_from_message(msg)
+        if stored is None:
+            raise GcsPlannerError(f"mission item {it.seq} (command {it.command}) refused by the autopilot: result {result}")
+        out.append(stored)
+    return tuple(out)
+
+
+def _upload(sim: Simulation, plan: Plan, index_of: dict[int, int]) -> None:
+    for vid, items in plan.missions.items():
+        ap = sim.autopilots[index_of[vid]]
+        ap.replace_mission(_stored_items(items))
+        ap.set_current(1)
+        ap.set_mode(MODES["AUTO"])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class _Task:
+    """One vehicle's current task from the latest plan."""
+
+    center_m: np.ndarray
+    radius_m: float
+    ccw: bool
+    members: np.ndarray  # track ids of its group
+    aim_m: np.ndarray  # the plan's centroid of its group
+
+
+def _tasks(plan: Plan) -> dict[int, _Task]:
+    if plan.assignment is None:
+        return {}
+    circles = {c.group: c for c in plan.circles}
+    groups = {g.id: g for g in plan.grouping.groups}
+    out = {}
+    for a in plan.assignment.assignments:
+        c = circles[a.group_id]
+        g = groups.get(a.group_id)
+        out[a.vehicle_id] = _Task(
+            center_m=np.asarray(c.center_m, float),
+            radius_m=float(c.radius_m),
+            ccw=c.direction == "ccw",
+            members=np.array(g.target_ids if g is not None else (), np.int64),
+            aim_m=np.asarray(g.centroid_m if g is not None else c.aim_m, float),
+        )
+    return out
+
+
+def _point_cameras(
+    scenario: Scenario, ctx: PlanningContext, uav: np.ndarray, vids: list[int], tasks: dict[int, _Task],
+    det_ids: np.ndarray, det_xy: np.ndarray,
+) -> np.ndarray:
+    """Boresights (a, 3) from the latest GMTI picture and each vehicle's group."""
+    out = np.tile(_DOWN, (len(vids), 1))
+    policy = scenario.camera.boresight
+    if policy == "max_coverage":
+        inside = scenario.area.contains(det_xy)
+        if inside.any():
+            xyz = np.column_stack([det_xy[inside], np.zeros(int(inside.sum()))])
+            return boresight_max_coverage(uav, xyz, scenario.camera, los=ctx.los, joint=True)
+    for i, vid in enumerate(vids):
+        task = tasks.get(vid)
+        if task is None:
+            continue
+        mine = det_xy[np.isin(det_ids, task.members)] if len(task.members) else np.zeros((0, 2))
+        if len(mine) == 0:
+            out[i] = boresight_towards(uav[i : i + 1], np.array([task.aim_m[0], task.aim_m[1], 0.0]))[0]
+            continue
+        xyz = np.column_stack([mine, np.zeros(len(mine))])
+        if policy == "max_coverage":
+            out[i] = boresight_max_coverage(uav[i : i + 1], xyz, scenario.camera, los=ctx.los)[0]
+        else:
+            out[i] = boresight_towards(uav[i : i + 1], xyz.mean(axis=0))[0]
+    return out
+
+
+def _tree_rolls(sim: Simulation, scenario: Scenario, vids: list[int], tasks: dict[int, _Task], speed_m_s: np.ndarray) -> np.ndarray:
+    """Bank demands of the paper's tree law towards each vehicle's circle (NaN: no task)."""
+    tr = scenario.planner.transition
+    af = scenario.airframe
+    st = sim.state
+    rolls = np.full(len(vids), np.nan)
+    for i, vid in enumerate(vids):
+        task = tasks.get(vid)
+        if task is None:
+            continue
+        v = float(min(max(speed_m_s[i], af.speed_min_m_s), af.speed_max_m_s))
+        tree = build_tree(tr.tree_branches, tr.tree_step_s, tr.tree_horizon, v, af.turn_radius_min_m)
+        pose = np.array([st.x_m[i], st.y_m[i], st.psi_rad[i]])
+        b = tree_decision(tree, pose, task.center_m, task.radius_m, task.ccw, tr.tree_alpha, tr.tree_cost)
+        kappa = float(tree.curvatures_1_m[b])
+        va = max(float(st.airspeed_m_s[i]), 1.0)
+        rolls[i] = -math.atan(va * va * kappa / G_M_S2)
+    return rolls
+
+
+# --------------------------------------------------------------------------- one map
+
+
+def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: Clock) -> MapResult:
+    """Simulate map ``index`` of a run.
+
+    Parameters
+    ----------
+    base : Scenario
+        Area, airframe, camera, vehicles, planner and ``sitl`` settings; its
+        buildings and targets are replaced by the map's.
+    settings : MonteCarloSettings
+    index : int
+        Map number (0-based).
+    clock : callable returning seconds
+        Times the stages only.
+
+    Returns
+    -------
+    MapResult
+    """
+    stages = StageClock(clock)
+    stages.start("setup")
+    seq = map_seed_sequence(settings.seed, index)
+    rng_city, rng_pop, rng_start, rng_world, rng_gmti, rng_plan = (np.random.default_rng(s) for s in seq.spawn(6))
+    area = base.area
+    spec = settings.city
+    buildings = random_buildings(
+        area, count=spec.count, height_m=spec.height_m, size_m=spec.size_m, street_m=spec.street_m, rng=rng_city
+    )
+    built = _built_fraction(buildings, area)
+    world_area = area.grown(settings.population_margin_m)
+    n_pop = _population(settings)
+    pop_xy = sample_free_ground(buildings, world_area, n_pop, rng=rng_pop)
+    population = Tracks(ids=np.arange(1, n_pop + 1, dtype=np.int64), positions_m=pop_xy, velocities_m_s=np.zeros((n_pop, 2)))
+    vehicles = _vehicles(base, rng_start, settings.random_headings)
+    scenario = replace(base, buildings=buildings, targets=Tracks.empty(), vehicles=vehicles, city_mesh=None, warnings=())
+    ctx = PlanningContext.from_scenario(scenario)
+    camera = scenario.camera
+    sim = Simulation(scenario, scenario.sitl, world=False, limit_turn_radius=True)
+    vids = [v.id for v in sim.vehicles]
+    index_of = {vid: i for i, vid in enumerate(vids)}
+    n_air = len(vids)
+    boresight = [np.tile(_DOWN, (n_air, 1))]
+
+    def seen_now(uav_xyz: np.ndarray, tgt_xyz: np.ndarray) -> np.ndarray:
+        if settings.evasion_trigger == "nadir":
+            return nadir_camera_visible(ctx.los.blocked, uav_xyz, tgt_xyz, camera)
+        return camera_visible(ctx.los, uav_xyz, boresight[0], tgt_xyz, camera)
+
+    target_settings = scenario.sitl.targets
+    world = World(
+        buildings=buildings, area=world_area, camera=camera, tracks=population, settings=target_settings,
+        los=ctx.los.blocked, visible=seen_now, rng=rng_world,
+    )
+    gmti = GmtiSensor(scenario.sitl.gmti, area, scenario.origin)
+    table = TrackTable()
+    window_s = table.settings.timeout_s
+    scans: deque[tuple[float, list[dict[str, Any]]]] = deque()
+
+    n_sec = settings.seconds
+    n_t = n_sec + 1
+    sub = max(1, int(round(settings.targets_update_hz)))
+    t_s = np.arange(n_t, dtype=float)
+    xy_out = np.zeros((n_t, n_pop, 2), np.float32)
+    uav_out = np.zeros((n_t, n_air, 3), np.float32)
+    bore_out = np.zeros((n_t, n_air, 3), np.float32)
+    vis_out = np.zeros((n_t, n_pop), bool)
+    inside_out = np.zeros((n_t, n_pop), bool)
+    regroup = max(1, int(round(scenario.planner.regroup_period_s)))
+    tree_every = max(1, int(round(scenario.planner.transition.tree_step_s)))
+    plan: Plan | None = None
+    tasks: dict[int, _Task] = {}
+    plans = failures = 0
+    plan_ms: dict[str, float] = {}
+    uav_trail: list[np.ndarray] = []
+
+    for k in range(n_t):
+        now = float(k)
+        if k > 0:
+            for _ in range(sub):
+                stages.start("aircraft")
+                sim.advance(1.0 / sub)
+                stages.start("targets")
+                st = sim.state
+                world.step(np.column_stack([st.x_m, st.y_m, st.alt_m]), sim.now_s, 1.0 / sub)
+        stages.start("gmti")
+        tgt = world.targets
+        records = gmti.scan(now, tgt.ids, tgt.positions_m, tgt.velocities_m_s, rng_gmti)
+        scans.append((now, records))
+        while scans and scans[0][0] < now - window_s:
+            scans.popleft()
+        det_ids, det_xy = _scan_picture(records, scenario.origin)
+        truth = sim.truth()
+        if k % regroup == 0:
+            for t_scan, recs in scans:
+                table.update(_reports(recs, scenario.origin))
+            table.prune(now)
+            tracks = table.tracks(now)
+            states = tuple(
+                replace(
+                    v,
+                    position_m=(float(truth.aircraft_xyz_m[i, 0]), float(truth.aircraft_xyz_m[i, 1])),
+                    course_rad=float(truth.course_rad[i]),
+                    speed_m_s=float(min(max(truth.airspeed_m_s[i], scenario.airframe.speed_min_m_s), scenario.airframe.speed_max_m_s)),
+                    alt_m=float(truth.aircraft_xyz_m[i, 2]),
+                )
+                for i, v in enumerate(sim.vehicles)
+            )
+            scans.clear()
+            stages.start("planning")
+            try:
+                plan = build_plan(tracks, states, scenario, rng=rng_plan, clock=clock, context=ctx, previous=plan,
+                                  flavours={v: "ardupilot" for v in vids})
+            except GcsPlannerError:
+                failures += 1
+            else:
+                plans += 1
+                for key, val in plan.timing_ms.items():
+                    plan_ms[key] = plan_ms.get(key, 0.0) + val
+                tasks = _tasks(plan)
+                if settings.guidance == "mission":
+                    _upload(sim, plan, index_of)
+        if settings.guidance == "tree" and k % tree_every == 0 and tasks:
+            stages.start("planning")
+            sim.command_roll(_tree_rolls(sim, scenario, vids, tasks, truth.airspeed_m_s))
+        stages.start("camera")
+        uav = truth.aircraft_xyz_m
+        bore = _point_cameras(scenario, ctx, uav, vids, tasks, det_ids, det_xy)
+        boresight[0] = bore
+        stages.start("judge")
+        xy32 = tgt.positions_m.astype(np.float32)
+        uav32 = uav.astype(np.float32)
+        bore32 = bore.astype(np.float32)
+        vis = judge_visible(ctx, uav32, bore32, xy32, camera)
+        xy_out[k], uav_out[k], bore_out[k], vis_out[k] = xy32, uav32, bore32, vis
+        inside_out[k] = area.contains(xy32.astype(np.float64))
+        if k >= n_t - 61:
+            uav_trail.append(uav32[:, :2].copy())
+
+    stages.start("export")
+    n_in = inside_out.sum(axis=1)
+    fraction = visible_fraction(vis_out, inside_out)
+    mean = float(np.nanmean(fraction)) if np.isfinite(fraction).any() else float("nan")
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf, t_s=t_s, targets_xy_m=xy_out, in_area=inside_out, uav_xyz_m=uav_out, camera_boresight=bore_out, visible=vis_out
+    )
+    meta = _meta(scenario, settings, index, buildings, built, n_pop, mean, ctx)
+    snapshot = None
+    if index < settings.snapshots:
+        snapshot = _snapshot(scenario, plan, xy_out[-1], inside_out[-1], vis_out[-1], np.stack(uav_trail, axis=0), uav_out[-1], bore_out[-1])
+    stages.stop()
+    return MapResult(
+        index=index, t_s=t_s, fraction=fraction, n_inside=n_in, mean=mean, built_fraction=built, n_targets=n_pop,
+        timing_s=dict(stages.totals), plan_timing_ms=plan_ms, plans=plans, plan_failures=failures,
+        npz=buf.getvalue(), meta=meta, snapshot=snapshot,
+    )
+
+
+def judge_visible(ctx: PlanningContext, uav32: np.ndarray, bore32: np.ndarray, xy32: np.ndarray, camera: Any) -> np.ndarray:
+    """Ground-truth visibility of every target at one instant, from the exported float32 values.
+
+    Parameters
+    ----------
+    ctx : PlanningContext
+        The city's line of sight.
+    uav32, bore32 : (a, 3) float32, ENU m and unit vectors
+    xy32 : (n, 2) float32, ENU m (targets on the ground, z = 0)
+    camera : Camera
+
+    Returns
+    -------
+    (n,) bool
+        Seen by at least one UAV's camera.
+    """
+    if len(xy32) == 0 or len(uav32) == 0:
+        return np.zeros(len(xy32), bool)
+    tgt = np.column_stack([xy32.astype(np.float64), np.zeros(len(xy32))])
+    return camera_visible(ctx.los, uav32.astype(np.float64), bore32.astype(np.float64), tgt, camera).any(axis=0)
+
+
+def _meta(
+    scenario: Scenario, settings: MonteCarloSettings, index: int, buildings: tuple[Building, ...], built: float,
+    n_pop: int, mean: float, ctx: PlanningContext,
+) -> dict[str, Any]:
+    a, af, cam = scenario.area, scenario.airframe, scenario.camera
+    return {
+        "map": index,
+        "seed": settings.seed,
+        "guidance": settings.guidance,
+        "buildings": [{"footprint_m": np.asarray(b.footprint_m, float).tolist(), "height_m": float(b.height_m)} for b in buildings],
+        "area": {"x_m": [a.x_min_m, a.x_max_m], "y_m": [a.y_min_m, a.y_max_m]},
+        "camera": {"fov_deg": cam.fov_deg, "range_max_m": cam.range_max_m, "boresight": cam.boresight},
+        "airframe": {
+            "speed_min_m_s": af.speed_min_m_s,
+            "speed_max_m_s": af.speed_max_m_s,
+            "turn_radius_min_m": af.turn_radius_min_m,
+            "altitude_m": af.altitude_m,
+        },
+        "targets_speed_max_m_s": scenario.sitl.targets.speed_max_m_s,
+        "targets": n_pop,
+        "built_fraction": built,
+        "line_of_sight": ctx.los.backend,
+        "mean": mean,
+        "metric": "per second: |visible & in_area| / |in_area|; visible = some UAV camera sees the target "
+        "(unblocked line of sight, slant range <= range_max_m, angle to boresight <= fov_deg/2), targets at z = 0",
+    }
+
+
+def _snapshot(
+    scenario: Scenario, plan: Plan | None, xy: np.ndarray, inside: np.ndarray, vis: np.ndarray, trail: np.ndarray,
+    uav: np.ndarray, bore: np.ndarray,
+) -> dict[str, Any]:
+    circles = [] if plan is None else [(c.center_m, c.radius_m, c.group) for c in plan.circles]
+    centroids = [] if plan is None else [g.centroid_m for g in plan.grouping.groups]
+    return {
+        "buildings": [(np.asarray(b.footprint_m, float), float(b.height_m)) for b in scenario.buildings],
+        "area": scenario.area,
+        "targets_xy_m": xy.astype(float),
+        "in_area": inside,
+        "visible": vis,
+        "trail_xy_m": trail.astype(float),
+        "uav_xyz_m": uav.astype(float),
+        "boresight": bore.astype(float),
+        "circles": circles,
+        "centroids": centroids,
+    }
