@@ -185,6 +185,11 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("-v", "--verbose", action="count", default=0)
     demo.set_defaults(func=_cmd_demo)
 
+    from .sim.cli import add_montecarlo_parser, run_montecarlo  # noqa: PLC0415  (keeps the CLI's import light)
+
+    mc = add_montecarlo_parser(sub)
+    mc.set_defaults(func=run_montecarlo)
+
     # the short form: gcs-planner --connect ... --tracks ... --config ...
     _add_run_options(parser, required=False)
     return parser

@@ -127,7 +127,7 @@ class AirframeModel(_Section):
 class CameraModel(_Section):
     fov_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)]
     range_max_m: PositiveReal
-    boresight: Literal["centroid", "max_coverage"] = "centroid"
+    boresight: Literal["centroid", "max_coverage"] = "max_coverage"
 
 
 class VehicleModel(_Section):
@@ -647,7 +647,7 @@ def _build(
         camera=Camera(
             fov_deg=cfg.camera.fov_deg,
             range_max_m=cfg.camera.range_max_m,
-            boresight=_preset(cfg.camera, "boresight", cfg.planner.preset, "centroid"),
+            boresight=_preset(cfg.camera, "boresight", cfg.planner.preset, "centroid"),  # paper: stare at the centroid
         ),
         vehicles=vehicles,
         targets=targets,

@@ -5,9 +5,9 @@ GMTI feed, both UDP), paced at ``speedup`` times real time in a thread; the
 daemon runs against it exactly as against real aircraft, with the
 simulation's clock for its schedule.  Every simulated second the ground truth
 is recorded; at the end the fraction of the targets inside the area that some
-camera sees (line of sight, range, cone aimed at the assigned group's
-centroid: README, "Camera model") is computed from it, and a plot of the
-paths is written.
+camera sees (line of sight, range and cone, with the cameras pointed by the
+``camera.boresight`` policy at what the ground station knows: README,
+"Camera model") is computed from it, and a plot of the paths is written.
 
 This module and the Monte Carlo are the only parts of ``gcs_planner`` that
 import ``sitl``.
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .model import Scenario
-from .planning.visibility import boresight_towards, camera_visible
+from .planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
 from .runtime import build_daemon
 
 _log = logging.getLogger("gcs_planner.demo")
@@ -65,7 +65,8 @@ class _Sample:
     uav_xyz: np.ndarray
     targets_xy: np.ndarray
     modes: tuple[str, ...]
-    aims: np.ndarray  # (a, 2) where each camera points (the assigned group's centroid), nan when unassigned
+    aims: np.ndarray  # (a, 2) the assigned group's centroid (centroid pointing), nan when unassigned
+    known_xy: np.ndarray  # (k, 2) the ground station's tracks inside the area (max-coverage pointing)
 
 
 def _free_port() -> int:
@@ -108,7 +109,9 @@ def run_demo(
     samples: list[_Sample] = []
     sysids = sim.sysids()
 
-    def record(s: object) -> None:
+    def record() -> None:
+        if samples and sim.now_s < samples[-1].t_s + 1.0:
+            return
         truth = sim.truth()
         aims = np.full((len(sysids), 2), np.nan)
         plan = daemon.plan
@@ -117,15 +120,19 @@ def run_demo(
             for a in plan.assignment.assignments:
                 if a.vehicle_id in sysids and a.group_id in centroid:
                     aims[sysids.index(a.vehicle_id)] = centroid[a.group_id]
-        samples.append(_Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes, aims=aims))
+        known = daemon.table.tracks(sim.now_s).positions_m
+        known = known[scenario.area.contains(known)]
+        samples.append(_Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes,
+                               aims=aims, known_xy=known))
 
     stop = threading.Event()
-    sim_thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": speedup, "stop": stop, "on_second": record}, daemon=True)
+    sim_thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": speedup, "stop": stop}, daemon=True)
     t0 = time.monotonic()
     sim_thread.start()
     end_s = 60.0 * minutes
     try:
-        daemon.run(lambda: should_stop() or sim.now_s >= end_s or not sim_thread.is_alive())
+        # samples are taken in this thread, between the daemon's steps: its track table is never read mid-update
+        daemon.run(lambda: should_stop() or sim.now_s >= end_s or not sim_thread.is_alive(), on_step=record)
     finally:
         stop.set()
         sim_thread.join(10.0)
@@ -184,8 +191,12 @@ def _visible_fraction(samples: list[_Sample], scenario: Scenario, daemon: object
         if n == 0:
             continue
         tgt = np.column_stack([s.targets_xy[inside], np.zeros(n)])
-        aim = np.where(np.isnan(s.aims), s.uav_xyz[:, :2], s.aims)  # unassigned: look straight down
-        bore = boresight_towards(s.uav_xyz, np.column_stack([aim, np.zeros(len(aim))]))
+        if scenario.camera.boresight == "max_coverage" and len(s.known_xy):
+            known = np.column_stack([s.known_xy, np.zeros(len(s.known_xy))])
+            bore = boresight_max_coverage(s.uav_xyz, known, scenario.camera, los=los, joint=True)
+        else:
+            aim = np.where(np.isnan(s.aims), s.uav_xyz[:, :2], s.aims)  # unassigned: look straight down
+            bore = boresight_towards(s.uav_xyz, np.column_stack([aim, np.zeros(len(aim))]))
         seen = camera_visible(los, s.uav_xyz, bore, tgt, scenario.camera).any(axis=0)
         out.append(seen.mean())
     return np.array(out)

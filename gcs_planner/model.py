@@ -137,14 +137,15 @@ class Airframe:
 class Camera:
     """Gimballed camera: a cone of full angle ``fov_deg`` and a maximum slant range.
 
-    ``boresight`` is the pointing policy: ``centroid`` (the paper's: aim at the
-    assigned group's centroid on the ground) or ``max_coverage`` (aim so the
-    cone holds as many of the group's targets as possible).
+    ``boresight`` is the pointing policy: ``max_coverage`` (the project's
+    default: the cameras are aimed, jointly, so that their cones hold as many
+    of the known targets as possible) or ``centroid`` (the paper's reading:
+    each camera stares at its group's centroid on the ground).
     """
 
     fov_deg: float
     range_max_m: float
-    boresight: Literal["centroid", "max_coverage"] = "centroid"
+    boresight: Literal["centroid", "max_coverage"] = "max_coverage"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
