@@ -259,7 +259,7 @@ def test_property_partition(p: np.ndarray, n_groups: int, seed: int, refine: boo
     if refine:
         assert len(res.groups) == min(n_groups, n)
     else:
-        assert 1 <= len(res.groups) <= min(n_groups, n)
+        assert len(res.groups) >= 1 and len(res.groups) <= min(n_groups, n)
     assert res.modularity == pytest.approx(modularity(res.edges, labels), abs=1e-12)
     if len(res.edges):
         assert res.modularity == pytest.approx(_nx_modularity(res.edges, labels), abs=1e-9)
