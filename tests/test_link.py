@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from gcs_planner.errors import LinkError
@@ -125,3 +127,31 @@ def test_pymavlink_link_over_udp_and_tcp():
         tcp_client.close()
         assert tcp_server.recv(0.2) is None
     tcp_server.close()
+
+
+def test_udp_partial_frame_from_one_sender_cannot_swallow_the_next_datagram() -> None:
+    import socket as _socket
+
+    from gcs_planner.mavlink.link import PymavlinkLink
+    from gcs_planner.mavlink.link import mavlink2 as _m
+
+    server = PymavlinkLink("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    port = server.address[1]
+    good = _m.MAVLink(None, srcSystem=7, srcComponent=1)
+    frame = _m.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(good)
+    try:
+        with _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM) as rogue, _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM) as gcs:
+            rogue.sendto(b"\xfd\x20\x00\x00\x01", ("127.0.0.1", port))  # a frame header promising 32 bytes, then nothing
+            gcs.sendto(frame, ("127.0.0.1", port))
+            gcs.sendto(frame + frame, ("127.0.0.1", port))  # two whole frames in one datagram
+            got = []
+            end = time.monotonic() + 3.0
+            while len(got) < 3 and time.monotonic() < end:
+                msg = server.recv(0.1)
+                if msg is not None:
+                    got.append(msg)
+        assert [m.get_type() for m in got] == ["HEARTBEAT"] * 3
+        assert all(m.get_srcSystem() == 7 for m in got)
+        assert server.stats.bad_frames >= 1
+    finally:
+        server.close()

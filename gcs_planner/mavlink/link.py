@@ -207,6 +207,8 @@ class PymavlinkLink:
             raise LinkError(f"{connection}: cannot open: {exc}") from exc
         self._conn.mav.robust_parsing = True
         self.mav: mavlink2.MAVLink = self._conn.mav
+        self._datagrams = isinstance(self._conn, mavutil.mavudp)
+        self._pending: deque[MavMessage] = deque()
         if signing is not None:
             self.enable_signing(signing)
 
@@ -248,7 +250,7 @@ class PymavlinkLink:
         """
         deadline = time.monotonic() + timeout_s if timeout_s > 0 else 0.0
         while True:
-            msg = self._conn.recv_msg()
+            msg = self._recv_datagram() if self._datagrams else self._conn.recv_msg()
             if msg is not None:
                 if _is_bad(msg):
                     self.stats.bad_frames += 1
@@ -263,6 +265,28 @@ class PymavlinkLink:
             if remaining <= 0:
                 return None
             self._conn.select(remaining)
+
+    def _recv_datagram(self) -> MavMessage | None:
+        """The next message of a UDP link, parsing each datagram on its own.
+
+        A UDP datagram carries whole frames, so whatever partial frame is left
+        at its end is dropped: a sender (hostile or broken) that ends a
+        datagram inside a frame cannot make the parser swallow the next
+        sender's genuine frame, as one shared stream parser would.
+        """
+        while not self._pending:
+            data = self._conn.recv()
+            if not data:
+                return None
+            self._pending.extend(self.mav.parse_buffer(data) or ())
+            if self.mav.buf_len() > 0:
+                self.stats.bad_frames += 1
+                _log.debug("%s: dropped a partial frame at the end of a datagram", self.connection)
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self.mav.have_prefix_error = False
+        return self._pending.popleft()
 
     def close(self) -> None:
         self._conn.close()
