@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gcs_planner.errors import InputError
@@ -153,6 +153,7 @@ def test_bad_inputs_raise() -> None:
     radius=st.floats(200, 600),
     ccw=st.booleans(),
 )
+@example(x=0.0, y=471.0, course=0.0, radius=471.0, ccw=False)  # a narrow basin the 96-angle sweep missed (0.06% long)
 def test_path_ends_tangent_in_loiter_direction(x: float, y: float, course: float, radius: float, ccw: bool) -> None:
     start = np.array([x, y, course])
     res = shortest_to_circle(start, np.array([50.0, -30.0]), radius, ccw, RHO)

@@ -54,7 +54,7 @@ WORD_CURVATURE_SIGNS = np.array(
 """(6, 3) float: sign of each piece's curvature (+1 left, -1 right, 0 straight)."""
 
 _TWO_PI = 2.0 * np.pi
-_COARSE = 96  # join angles in the coarse sweep
+_COARSE = 360  # join angles in the coarse sweep
 _ZOOM_POINTS = 25  # grid points per candidate in a zoom pass (odd)
 _ZOOM_PASSES = 2
 _CANDIDATES = 3  # local minima of the coarse sweep that are refined
@@ -299,11 +299,11 @@ def shortest_to_circle(
 
     Notes
     -----
-    Accuracy: the coarse sweep has 96 join angles plus the start's own polar
+    Accuracy: the coarse sweep has 360 join angles plus the start's own polar
     angle; the 3 best local minima are refined by 4 zoom passes of 13 points,
     each pass shrinking the spacing 6-fold, to about ``1e-5`` rad, i.e.
     centimetres of path.  A basin of the length narrower than the coarse
-    spacing (3.75 deg) could be missed; the benchmark compares against a
+    spacing (1 deg) could be missed; the benchmark compares against a
     36,000-angle sweep.
     """
     start, center, radius, direction = _check_inputs(start, center_m, radius_m, ccw, turn_radius_m)
