@@ -5,7 +5,8 @@
 
 Paper mode: ``planner.preset: paper`` (plain grouping, the paper's circle
 method, tree transitions, centroid pointing) flown with guidance ``tree``.
-Defaults: refined grouping, optimised circles, Dubins transitions, joint
+Defaults: refined grouping, optimised circles, the fleet layout (a shared
+circle when it sees more), Dubins transitions, joint
 max-coverage pointing (``camera.boresight: max_coverage``), flown with guidance
 ``mission``.  Both on the same maps, targets and seeds.  Prints one table row
 per (buildings, fov) cell and the time per stage.

@@ -31,6 +31,7 @@ from .errors import GcsPlannerError
 from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, write_wpl_files
 from .model import Plan, Scenario
 from .plan_json import plan_to_json
+from .planning.layout import SHARED_GROUP
 from .planning.pipeline import build_plan
 from .runtime import build_daemon
 from .terminal import setup_logging, status_table
@@ -115,23 +116,28 @@ def _print_plan_summary(console: Console, doc: dict[str, Any], json_path: str | 
         vehicles.setdefault(a["group"], []).append(str(a["vehicle"]))
     joins = {t["vehicle"]: t["join_time_s"] for t in doc["transitions"]}
     table = Table(show_header=True, header_style="bold")
-    for col in ("group", "targets", "centroid E, N (m)", "circle E, N (m)", "V", "V centroid", "vehicle", "join (s)"):
+    for col in ("group", "targets", "centroid E, N (m)", "circle E, N, radius (m)", "V", "V centroid", "vehicle", "join (s)"):
         table.add_column(col, justify="right")
-    for gid in [g["id"] for g in doc["groups"]] or ([-1] if -1 in circles else []):
+    shared = doc.get("layout") == "shared"
+    rows = [g["id"] for g in doc["groups"]] + [gid for gid in circles if gid < 0]
+    for gid in rows:
         grp = next((g for g in doc["groups"] if g["id"] == gid), None)
-        c = circles.get(gid)
+        c = None if (shared and gid >= 0) else circles.get(gid)
         vs = vehicles.get(gid, [])
         table.add_row(
-            str(gid) if gid >= 0 else "(none)",
-            str(grp["size"]) if grp else "0",
+            str(gid) if gid >= 0 else ("shared" if gid == SHARED_GROUP else "(none)"),
+            str(grp["size"]) if grp else (str(t["inside"]) if gid == SHARED_GROUP else "0"),
             f"{grp['centroid_m'][0]:.1f}, {grp['centroid_m'][1]:.1f}" if grp else "-",
-            f"{c['center_m'][0]:.1f}, {c['center_m'][1]:.1f} {c['direction']}" if c else "-",
+            f"{c['center_m'][0]:.1f}, {c['center_m'][1]:.1f}, {c['radius_m']:.0f} {c['direction']}" if c else "-",
             f"{c['visibility']:.3f}" if c else "-",
             f"{c['visibility_centroid']:.3f}" if c else "-",
             ", ".join(vs) or "-",
             ", ".join(f"{joins[int(v)]:.0f}" for v in vs) or "-",
         )
     console.print(table)
+    if shared:
+        console.print("layout: shared, every vehicle on one circle, evenly spaced (V is the fleet's visibility F)",
+                      highlight=False)
     timing = ", ".join(f"{k} {v:.1f} ms" for k, v in doc["timing_ms"].items())
     console.print(f"timing: {timing}", highlight=False)
     if json_path:

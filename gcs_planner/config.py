@@ -177,6 +177,11 @@ class LoiterModel(_Section):
     flight_margin_m: NonNegReal | None = None
     direction: Literal["ccw", "cw"] = _LOITER.direction
     report_paper: StrictBool = _LOITER.report_paper
+    layout: Literal["auto", "groups", "shared"] = _LOITER.layout
+    shared_radius_max_m: PositiveReal = _LOITER.shared_radius_max_m
+    shared_radius_step_m: PositiveReal = _LOITER.shared_radius_step_m
+    shared_center_step_m: PositiveReal = _LOITER.shared_center_step_m
+    shared_hysteresis: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)] = _LOITER.shared_hysteresis
 
 
 class TreeModel(_Section):
@@ -741,6 +746,11 @@ def _planner_settings(p: PlannerModel) -> PlannerSettings:
             flight_margin_m=lo.flight_margin_m,
             direction=lo.direction,
             report_paper=lo.report_paper,
+            layout=_preset(lo, "layout", p.preset, "groups"),
+            shared_radius_max_m=lo.shared_radius_max_m,
+            shared_radius_step_m=lo.shared_radius_step_m,
+            shared_center_step_m=lo.shared_center_step_m,
+            shared_hysteresis=lo.shared_hysteresis,
         ),
         transition=TransitionSettings(
             method=_preset(tr, "method", p.preset, "tree"),

@@ -41,7 +41,7 @@ from .mavlink.mission_job import MissionJob
 from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
 from .model import Plan, Scenario, VehicleState
 from .planning.geofence import check_mission
-from .planning.missions import MissionItem
+from .planning.missions import MissionItem, loiter_changed, loiter_key
 from .planning.pipeline import PlanningContext, build_plan
 from .tracks.feed import TrackIngest, TrackSource
 from .tracks.table import TrackTable
@@ -284,6 +284,8 @@ class Daemon:
         tracks = self.table.tracks(now)
         self._tracks_at_plan = len(tracks)
         rng = np.random.default_rng([self.scenario.planner.seed, self.plans])
+        flown = {rec.circle for rec, _ in pairs}
+        flown_shared = next(iter(flown)) if self.plan is None and len(pairs) > 1 and len(flown) == 1 else None
         try:
             plan = build_plan(
                 tracks,
@@ -293,6 +295,7 @@ class Daemon:
                 clock=time.perf_counter,
                 context=self.context,
                 previous=self.plan,
+                flown_shared=flown_shared,
             )
         except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
             self.plan_errors += 1
@@ -309,8 +312,8 @@ class Daemon:
                 continue
             c = circles[a.group_id]
             rec.assigned_group = a.group_id
-            key = (float(c.center_m[0]), float(c.center_m[1]), float(c.radius_m), c.direction)
-            if not self._changed(rec, key):
+            key = loiter_key(c)
+            if not loiter_changed(rec.uploaded_key, key, self.options.circle_tolerance_m):
                 continue
             if rec.sysid not in plan.missions:
                 continue  # refused by the planner (geofence): the aircraft keeps its mission
@@ -345,13 +348,6 @@ class Daemon:
         )
         if self.plan_out is not None and self.plan_writer is not None:
             self.plan_writer(self.plan_out / f"plan-{self.plans:04d}.json", plan)
-
-    def _changed(self, rec: VehicleRecord, key: tuple[float, float, float, str]) -> bool:
-        old = rec.uploaded_key
-        if old is None:
-            return True
-        moved = math.hypot(old[0] - key[0], old[1] - key[1])
-        return moved > self.options.circle_tolerance_m or abs(old[2] - key[2]) > 0.5 or old[3] != key[3]
 
     def _prepare(self, rec: VehicleRecord, items: tuple[MissionItem, ...], vs: VehicleState) -> list[MissionItem]:
         """Fill ArduPilot's home item; add a takeoff for an aircraft on the ground."""

@@ -311,7 +311,8 @@ class Plan:
         Track ids outside the operational area, not planned for.
     circles : tuple of LoiterCircle
         One per group, in group order (one over the area's centre, group -1,
-        when there are no targets).
+        when there are no targets; one shared by every vehicle, group -2,
+        when ``layout`` is ``shared``).
     overlaps : tuple of CircleOverlap
     assignment : AssignmentResult or None
         None when there are no vehicles.
@@ -321,6 +322,8 @@ class Plan:
     timing_ms : dict of str to float
         Wall time of each stage, measured with the caller's clock.
     warnings : tuple of str
+    layout : {"groups", "shared"}
+        The fleet layout (:mod:`gcs_planner.planning.layout`).
     """
 
     grouping: Grouping
@@ -333,3 +336,4 @@ class Plan:
     transitions: tuple[Transition, ...] = ()
     missions: dict[int, tuple[MissionItem, ...]] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    layout: str = "groups"

@@ -60,6 +60,7 @@ def plan_to_json(plan: Plan, scenario: Scenario) -> dict[str, Any]:
             "outside": len(plan.outside_ids),
             "outside_ids": list(plan.outside_ids),
         },
+        "layout": plan.layout,
         "circles": [
             {
                 "group": c.group,

@@ -109,6 +109,21 @@ class LoiterSettings:
         Steps of the paper's method scored per line-of-sight batch.
     paper_max_steps : int
         Cap on the paper's steps.
+    layout : {"auto", "groups", "shared"}
+        The fleet layout (:mod:`gcs_planner.planning.layout`): one circle per
+        group, one circle shared by every vehicle (phase-spaced), or whichever
+        of the two has the higher fleet visibility ``F``.
+    shared_samples : int
+        Phase samples of the fleet objective ``F``.
+    shared_radius_max_m : float, m
+        Largest radius of the shared circle.
+    shared_radius_step_m : float, m
+        Radius step of the shared circle's grid.
+    shared_center_step_m : float, m
+        Centre step of the shared circle's grid about the targets' centroid.
+    shared_hysteresis : float
+        A re-plan keeps the previous shared circle while its ``F`` is within
+        this of the best candidate's.
     """
 
     samples: int = 72
@@ -130,6 +145,12 @@ class LoiterSettings:
     paper_step_m: float = 10.0
     paper_batch: int = 2
     paper_max_steps: int = 40
+    layout: Literal["auto", "groups", "shared"] = "auto"
+    shared_samples: int = 36
+    shared_radius_max_m: float = 600.0
+    shared_radius_step_m: float = 40.0
+    shared_center_step_m: float = 60.0
+    shared_hysteresis: float = 0.05
 
     def __post_init__(self) -> None:
         if self.samples < 3:
@@ -138,6 +159,15 @@ class LoiterSettings:
             raise InputError(f"loiter method must be 'optimised' or 'paper', got {self.method!r}")
         if self.direction not in ("ccw", "cw"):
             raise InputError(f"loiter direction must be 'ccw' or 'cw', got {self.direction!r}")
+        if self.layout not in ("auto", "groups", "shared"):
+            raise InputError(f"loiter layout must be 'auto', 'groups' or 'shared', got {self.layout!r}")
+        if self.shared_samples < 3:
+            raise InputError(f"loiter shared_samples must be at least 3, got {self.shared_samples}")
+        for name in ("shared_radius_max_m", "shared_radius_step_m", "shared_center_step_m"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise InputError(f"loiter {name} must be a positive number, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.shared_hysteresis) and 0 <= self.shared_hysteresis <= 1):
+            raise InputError(f"loiter shared_hysteresis must be in [0, 1], got {self.shared_hysteresis!r}")
         if self.flight_margin_m is not None and not (np.isfinite(self.flight_margin_m) and self.flight_margin_m >= 0):
             raise InputError(f"loiter flight_margin_m must be a non-negative number, got {self.flight_margin_m!r}")
         for name in ("screen_stride", "finalists", "paper_batch", "local_max_polls", "screen_targets", "local_stride"):

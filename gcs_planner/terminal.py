@@ -22,6 +22,7 @@ from rich.logging import RichHandler
 from rich.table import Table
 
 from .daemon import VehicleStatus
+from .planning.layout import SHARED_GROUP
 
 
 class JsonLogFormatter(logging.Formatter):
@@ -72,5 +73,5 @@ def status_table(rows: Sequence[VehicleStatus], *, tracks: int, plans: int, titl
             state += " (not fixed wing: ignored)"
         pos = f"{r.position_m[0]:.0f}, {r.position_m[1]:.0f}, {r.position_m[2]:.0f}" if r.position_m else "no fix"
         dist = f"{r.circle_distance_m:+.0f}" if r.circle_distance_m is not None else "-"
-        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, "-" if r.group is None else str(r.group), dist, r.last_upload or "-")
+        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, "-" if r.group is None else ("shared" if r.group == SHARED_GROUP else str(r.group)), dist, r.last_upload or "-")
     return table

@@ -47,9 +47,12 @@ class _MemFeed(TrackSource):
 
 
 def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
-         sim: Simulation | None = None, feed: _MemFeed | None = None, regroup_period_s: float = 60.0):
+         sim: Simulation | None = None, feed: _MemFeed | None = None, regroup_period_s: float = 60.0,
+         layout: str | None = None):
     base = load_scenario(ROOT / "configs" / "paper.yaml")
-    scenario = replace(base, sitl=replace(base.sitl, start=start), planner=replace(base.planner, regroup_period_s=regroup_period_s))
+    loiter = base.planner.loiter if layout is None else replace(base.planner.loiter, layout=layout)
+    scenario = replace(base, sitl=replace(base.sitl, start=start),
+                       planner=replace(base.planner, regroup_period_s=regroup_period_s, loiter=loiter))
     if sim is None:
         sim = Simulation(scenario, scenario.sitl, world=True)
         feed = _MemFeed()
@@ -127,10 +130,28 @@ def test_restarted_daemon_keeps_missions_that_match(flown) -> None:
         assert math.hypot(cx - ox, cy - oy) < 2.0 and r == pytest.approx(orr, abs=1.0) and d == od
 
 
-def test_restarted_daemon_uploads_when_the_plan_differs(flown) -> None:
-    _, sim, _, feed, _ = flown
+def test_restarted_daemon_keeps_the_shared_circle_its_fleet_flies(flown) -> None:
+    _, sim, old, feed, _ = flown
+    assert old.plan.layout == "shared"
+    flown_circles = {r.circle for r in old.fleet.vehicles.values()}
+    assert len(flown_circles) == 1
+    # no tolerance at all: only keeping the very circle (the layout's hysteresis) avoids an upload
     _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0))
     _run(sim, new, 20.0)
+    assert new.plans >= 1 and new.plan.layout == "shared"
+    assert all(r.job is None for r in new.fleet.vehicles.values())
+    [(fx, fy, fr, fd)] = flown_circles
+    for r in new.fleet.vehicles.values():  # as read back from the aircraft (degE7: about a centimetre)
+        (cx, cy, cr, cd) = r.circle
+        assert math.hypot(cx - fx, cy - fy) < 0.05 and cr == pytest.approx(fr, abs=0.5) and cd == fd
+
+
+def test_restarted_daemon_uploads_when_the_plan_differs(flown) -> None:
+    _, sim, _, feed, _ = flown
+    # the restarted ground station is configured for one circle per group: a different plan
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0), layout="groups")
+    _run(sim, new, 20.0)
+    assert new.plan.layout == "groups"
     assert all(isinstance(r.job, MissionJob) for r in new.fleet.vehicles.values())
 
 

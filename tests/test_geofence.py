@@ -29,6 +29,15 @@ def paper():
     return sc, plan
 
 
+@pytest.fixture(scope="module")
+def paper_groups():
+    """The paper's plan with one circle per group (``planner.loiter.layout: groups``)."""
+    sc = load_scenario("configs/paper.yaml")
+    sc = replace(sc, planner=replace(sc.planner, loiter=replace(sc.planner.loiter, layout="groups")))
+    plan = build_plan(sc.targets, sc.vehicles, sc, rng=np.random.default_rng(sc.planner.seed), clock=time.perf_counter)
+    return sc, plan
+
+
 def _circle(paper, centre, radius=200.0, alt=100.0):
     return replace(paper[1].circles[0], center_m=tuple(map(float, centre)), radius_m=radius, altitude_m=alt)
 
@@ -74,10 +83,12 @@ def test_paper_plan_keeps_to_a_generous_fence_and_breaks_the_bare_area(paper):
     problems = check_plan(plan, bare, origin=sc.origin)
     kinds = {p.kind for p in problems}
     assert {"circle", "transition", "item"} <= kinds
-    flying = {a.group_id: a.vehicle_id for a in plan.assignment.assignments}
+    flying: dict[int, set[int]] = {}
+    for a in plan.assignment.assignments:
+        flying.setdefault(a.group_id, set()).add(a.vehicle_id)
     for p in problems:
         if p.kind == "circle":
-            assert p.vehicle_id == flying[p.group] and p.excess_m > 0
+            assert p.vehicle_id in flying[p.group] and p.excess_m > 0
             assert "leaves the geofence by" in p.message
     low = Geofence.from_area(sc.area, grow_m=420, alt_min_m=30, alt_max_m=90)
     alt = check_plan(plan, low, origin=sc.origin)
@@ -130,8 +141,8 @@ def test_clip_moves_to_the_nearest_fitting_centre_and_clamps_altitude(paper):
     assert too_big.circle is None and "fits nowhere" in too_big.message
 
 
-def test_clipped_paper_circles_pass_the_check(paper):
-    sc, plan = paper
+def test_clipped_paper_circles_pass_the_check(paper_groups):
+    sc, plan = paper_groups
     f = Geofence.from_area(sc.area, grow_m=100, alt_min_m=30, alt_max_m=120, margin_m=20)
     results, all_fit = clip_circles(plan.circles, f)
     assert all_fit and any(r.moved_m > 0 for r in results)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,25 +22,45 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"
 
 
+def _groups_layout(s):
+    """The scenario with one circle per group (``planner.loiter.layout: groups``)."""
+    return replace(s, planner=replace(s.planner, loiter=replace(s.planner.loiter, layout="groups")))
+
+
 @pytest.fixture(scope="module")
 def paper():
-    s = load_scenario(PAPER)
+    s = _groups_layout(load_scenario(PAPER))
     ctx = PlanningContext.from_scenario(s)
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0, context=ctx)
     return s, ctx, plan
 
 
-def test_plan_json_has_every_stage(paper, tmp_path: Path) -> None:
+def _plan_json(tmp_path: Path, doc: dict | None = None) -> dict:
+    cfg = PAPER
+    if doc is not None:
+        cfg = tmp_path / "cfg.yaml"
+        cfg.write_text(yaml.safe_dump(doc))
     out = tmp_path / "plan.json"
-    assert main(["plan", str(PAPER), "--json", str(out)]) == 0
-    doc = json.loads(out.read_text())
-    for key in ("groups", "modularity", "circles", "assignments", "transitions", "missions", "timing_ms"):
+    assert main(["plan", str(cfg), "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_plan_json_has_every_stage(paper, tmp_path: Path) -> None:
+    doc = _plan_json(tmp_path)
+    for key in ("groups", "modularity", "layout", "circles", "assignments", "transitions", "missions", "timing_ms"):
         assert key in doc
     assert set(doc["timing_ms"]) >= {"grouping", "circles", "assignment", "transitions", "total"}
     c = doc["circles"][0]
     assert set(c) >= {"group", "center_m", "radius_m", "altitude_m", "direction", "visibility", "visibility_centroid", "visibility_paper"}
-    assert c["radius_m"] == 200 and c["altitude_m"] == 100 and c["direction"] in ("cw", "ccw")
+    # the paper's city: the default layout flies one shared stand-off circle
+    assert doc["layout"] == "shared" and len(doc["circles"]) == 1 and c["group"] == -2
+    assert c["radius_m"] >= 200 and c["altitude_m"] == 100 and c["direction"] in ("cw", "ccw")
     assert sorted(a["vehicle"] for a in doc["assignments"]) == [1, 2, 3]
+    assert {a["group"] for a in doc["assignments"]} == {-2}
+    cfg = _doc()
+    cfg["planner"]["loiter"] = {"layout": "groups"}
+    doc = _plan_json(tmp_path, cfg)
+    assert doc["layout"] == "groups" and [c["radius_m"] for c in doc["circles"]] == [200, 200, 200]
     assert sorted(a["group"] for a in doc["assignments"]) == [0, 1, 2]
     t = doc["transitions"][0]
     assert set(t) >= {"vehicle", "method", "join_time_s", "states"} and t["method"] == "dubins"
@@ -114,6 +135,7 @@ def test_zero_targets_loiter_over_the_area_centre() -> None:
 
 def test_more_groups_than_vehicles_plans_one_group_per_vehicle() -> None:
     doc = _doc()
+    doc["planner"]["loiter"] = {"layout": "groups"}
     doc["vehicles"] = doc["vehicles"][:2]
     s = scenario_from_mapping(doc, source="test")
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)

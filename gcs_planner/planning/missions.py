@@ -35,6 +35,9 @@ Pure: dataclasses in, dataclasses out; constants from :mod:`gcs_planner.mav_enum
 from __future__ import annotations
 
 __all__ = [
+    "LoiterKey",
+    "loiter_changed",
+    "loiter_key",
     "Flavour",
     "Landing",
     "MissionItem",
@@ -120,6 +123,29 @@ class MissionItem:
 
 
 
+
+
+LoiterKey = tuple[float, float, float, str]
+"""A loiter circle as an uploaded mission flies it: (east m, north m, radius m, direction)."""
+
+
+def loiter_key(circle: CircleLike) -> LoiterKey:
+    """The key of a circle, to tell whether an aircraft's mission must change."""
+    return (float(circle.center_m[0]), float(circle.center_m[1]), float(circle.radius_m), circle.direction)
+
+
+def loiter_changed(old: LoiterKey | None, new: LoiterKey, tolerance_m: float) -> bool:
+    """Whether a new plan's circle differs from the one an aircraft flies.
+
+    Changed: nothing uploaded yet (``old`` None), the centre moved by more than
+    ``tolerance_m``, the radius by more than 0.5 m, or the direction flipped.
+    An aircraft whose circle did not change keeps its mission (and its phase
+    on a shared circle): the daemon and the Monte Carlo both apply this rule.
+    """
+    if old is None:
+        return True
+    moved = math.hypot(old[0] - new[0], old[1] - new[1])
+    return moved > tolerance_m or abs(old[2] - new[2]) > 0.5 or old[3] != new[3]
 
 
 def l1_distance_m(speed_m_s: float, settings: MissionSettings = MissionSettings()) -> float:

@@ -1,6 +1,6 @@
 """The planning pipeline: one function from tracks and vehicle states to a plan.
 
-tracks -> groups -> circles -> assignments -> transitions -> mission items.
+tracks -> groups -> circles -> fleet layout -> assignments -> transitions -> mission items.
 
 ``gcs-planner plan``, the daemon, ``demo`` and the Monte Carlo all call
 :func:`build_plan`; only where its inputs come from differs.  Pure but for the
@@ -22,9 +22,11 @@ from ..mav_enums import MAV_CMD_NAV_WAYPOINT
 from ..model import Grouping, Plan, Scenario, Tracks, VehicleState
 from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles
+from .city import buildings_containing
 from .grouping import group_targets
+from .layout import SHARED_GROUP, FleetLayout, choose_layout
 from .loiter import LoiterCircle, circle_visibility, plan_circles
-from .missions import MissionItem, build_mission
+from .missions import LoiterKey, MissionItem, build_mission
 from .transition import Transition, plan_transition
 from .visibility import LineOfSight
 
@@ -74,6 +76,7 @@ def build_plan(
     context: PlanningContext | None = None,
     previous: Plan | None = None,
     flavours: Mapping[int, str] | None = None,
+    flown_shared: LoiterKey | None = None,
 ) -> Plan:
     """Run the pipeline once.
 
@@ -97,6 +100,10 @@ def build_plan(
     flavours : mapping of vehicle id to ``ardupilot`` / ``px4``, optional
         Mission flavour per vehicle (from telemetry); default
         ``VehicleState.flavour``.
+    flown_shared : (east m, north m, radius m, direction), optional
+        A circle every vehicle already flies (a restarted daemon's adopted
+        missions), kept like a previous plan's shared circle when ``previous``
+        has none.
 
     Returns
     -------
@@ -146,6 +153,15 @@ def build_plan(
         circles = loiter.circles
         overlaps = loiter.overlaps
         warnings.extend(loiter.warnings)
+        chosen = _layout(circles, planned, vehicles, scenario, ctx, previous, flown_shared)
+        if chosen.kind == "shared" and scenario.geofence is not None:
+            [fit], _ = clip_circles(chosen.circles, scenario.geofence)
+            if fit.circle is None or fit.message:
+                warnings.append("the shared circle does not fit inside the geofence as it is: one circle per group")
+                chosen = replace(chosen, kind="groups", circles=circles)
+        layout_kind = chosen.kind
+        if chosen.kind == "shared":
+            circles, overlaps = chosen.circles, ()
         warnings.extend(
             f"loiter circles of groups {o.groups[0]} and {o.groups[1]} overlap (centres {o.distance_m:.0f} m apart)"
             for o in overlaps
@@ -153,6 +169,7 @@ def build_plan(
     else:
         circles = (_area_centre_circle(scenario),)
         overlaps = ()
+        layout_kind = "groups"
     fence = scenario.geofence
     refused: set[int] = set()
     if fence is not None:
@@ -168,6 +185,7 @@ def build_plan(
     if vehicles:
         group_ids = [c.group for c in circles]
         members = {g.id: g.target_ids for g in grouping.groups}
+        members[SHARED_GROUP] = tuple(int(i) for i in planned.ids)
         t0 = clock()
         assignment = assign_groups(
             vehicles,
@@ -236,6 +254,43 @@ def build_plan(
         missions=missions,
         timing_ms=timing,
         warnings=tuple(warnings),
+        layout=layout_kind,
+    )
+
+
+def _layout(
+    circles: tuple[LoiterCircle, ...],
+    planned: Tracks,
+    vehicles: Sequence[VehicleState],
+    scenario: Scenario,
+    ctx: PlanningContext,
+    previous: Plan | None,
+    flown_shared: LoiterKey | None,
+) -> FleetLayout:
+    """The fleet layout (:mod:`.layout`) over the planned targets on free ground."""
+    settings = scenario.planner.loiter
+    if not vehicles:  # nobody to fly a shared circle: the groups' circles, as a preview
+        return FleetLayout(kind="groups", circles=circles, visibility_groups=None, visibility_shared=None)
+    n = len(vehicles)
+    xy = planned.positions_m
+    if len(scenario.buildings) and len(xy):
+        xy = xy[buildings_containing(scenario.buildings, xy) < 0]
+    prev = None
+    if previous is not None and previous.layout == "shared":
+        prev = next((c for c in previous.circles if c.group == SHARED_GROUP), None)
+    airframe = scenario.airframe
+    if prev is None and flown_shared is not None:
+        e, n_m, radius, direction = flown_shared
+        prev = replace(
+            _area_centre_circle(scenario), group=SHARED_GROUP, center_m=(float(e), float(n_m)), radius_m=float(radius),
+            direction=direction,  # type: ignore[arg-type]
+        )
+    r = airframe.turn_radius_min_m
+    margin = r if settings.flight_margin_m is None else settings.flight_margin_m
+    return choose_layout(
+        circles, xy, n, los=ctx.los, airframe=airframe, camera=scenario.camera, flight_area=scenario.area.grown(margin),
+        settings=settings, obstacles=[b for b in scenario.buildings if b.height_m >= airframe.altitude_m],
+        previous_shared=prev,
     )
 
 

@@ -28,7 +28,10 @@ reported in the last ``timeout_s`` with their newest report.
 
 Guidance ``mission``: each plan's mission (ArduPilot flavour) is validated
 item by item as the SITL's mission server does (:func:`sitl.mission.item_from_message`),
-installed, set to item 1 and flown in AUTO.  Guidance ``tree``: every ``dt``
+installed, set to item 1 and flown in AUTO, for the aircraft whose circle
+changed by the daemon's rule (:func:`~gcs_planner.planning.missions.loiter_changed`,
+``daemon.circle_tolerance_m``); the others keep flying their mission, as
+with the daemon.  Guidance ``tree``: every ``dt``
 the paper's tree search (:func:`~gcs_planner.planning.transition.tree_decision`)
 picks a branch towards the assigned circle and its bank angle is commanded
 (:meth:`sitl.sim.Simulation.command_roll`).  In both, the SITL limits banks to
@@ -66,7 +69,7 @@ from gcs_planner.geo import geodetic_to_enu
 from gcs_planner.mavlink.link import mavlink2 as _m
 from gcs_planner.model import Area, Building, Plan, Scenario, Tracks, VehicleState
 from gcs_planner.planning.city import random_buildings, sample_free_ground
-from gcs_planner.planning.missions import MissionItem
+from gcs_planner.planning.missions import LoiterKey, MissionItem, loiter_changed, loiter_key
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 from gcs_planner.planning.transition import build_tree, tree_decision
 from gcs_planner.planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
@@ -241,8 +244,20 @@ def _stored_items(items: tuple[MissionItem, ...]) -> tuple[Any, ...]:
     return tuple(out)
 
 
-def _upload(sim: Simulation, plan: Plan, index_of: dict[int, int]) -> None:
+def _upload(
+    sim: Simulation, plan: Plan, index_of: dict[int, int], flown: dict[int, LoiterKey], tolerance_m: float
+) -> None:
+    """Install each changed mission, as the daemon does (:func:`~gcs_planner.planning.missions.loiter_changed`):
+    an aircraft whose circle did not change keeps its mission.  ``flown`` (vehicle id to key) is updated."""
+    if plan.assignment is None:
+        return
+    circles = {c.group: c for c in plan.circles}
+    by_vehicle = plan.assignment.by_vehicle()
     for vid, items in plan.missions.items():
+        key = loiter_key(circles[by_vehicle[vid].group_id])
+        if not loiter_changed(flown.get(vid), key, tolerance_m):
+            continue
+        flown[vid] = key
         ap = sim.autopilots[index_of[vid]]
         ap.replace_mission(_stored_items(items))
         ap.set_current(1)
@@ -399,6 +414,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     regroup = max(1, int(round(scenario.planner.regroup_period_s)))
     tree_every = max(1, int(round(scenario.planner.transition.tree_step_s)))
     plan: Plan | None = None
+    flown: dict[int, LoiterKey] = {}
     tasks: dict[int, _Task] = {}
     plans = failures = 0
     plan_ms: dict[str, float] = {}
@@ -449,7 +465,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
                     plan_ms[key] = plan_ms.get(key, 0.0) + val
                 tasks = _tasks(plan)
                 if settings.guidance == "mission":
-                    _upload(sim, plan, index_of)
+                    _upload(sim, plan, index_of, flown, scenario.daemon.circle_tolerance_m)
         if settings.guidance == "tree" and k % tree_every == 0 and tasks:
             stages.start("planning")
             sim.command_roll(_tree_rolls(sim, scenario, vids, tasks, truth.airspeed_m_s))

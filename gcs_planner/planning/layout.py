@@ -1,0 +1,405 @@
+"""Fleet layouts: one loiter circle per group, or one shared stand-off circle.
+
+The paper gives every group its own circle (:func:`.loiter.plan_circles`)
+and judges each circle by what its own UAV sees of its own group.  The
+metric of the mission is different: the fraction of *all* targets that *some*
+UAV sees.  This module scores a whole fleet layout by that number and offers
+a second layout beside the paper's:
+
+``groups``
+    The per-group circles, one vehicle each (the paper's structure).
+``shared``
+    One circle for the whole fleet, all vehicles on it, spaced evenly round it
+    (the assignment's loiter phases, :mod:`.assign`).  Its centre and radius
+    (at least the minimum turn radius) are chosen for the fleet's joint
+    visibility, so it is usually a stand-off ring round the targets: every
+    target is watched from several sides at once, and a target hiding behind
+    a building from one UAV is in the open for another.
+
+The fleet objective
+-------------------
+With ``K`` phase samples, ``a`` vehicles, targets ``j`` on the ground and the
+camera model of :func:`~.visibility.camera_visible` (each camera aimed at
+its circle's aim point):
+
+* ``shared``: the vehicles are at phases ``k, k + K/a, ...`` of one circle
+  together, so ``F = mean_k mean_j [some vehicle sees j at phase k]``, exact
+  for evenly spaced vehicles;
+* ``groups``: the vehicles' phases on different circles are unrelated, so
+  each circle ``c`` sees target ``j`` with probability ``p_cj`` (the fraction
+  of its points that see it) independently, and
+  ``F = mean_j [1 - prod_c (1 - p_cj)]``.
+
+``LoiterSettings.layout``: ``auto`` (the default) flies the layout of higher
+``F``; ``groups`` or ``shared`` force one.  Re-plans keep the previous shared
+circle while its ``F`` on the new tracks is within ``shared_hysteresis`` of the
+best candidate's: moving a phase-spaced fleet to a new circle costs more than
+a small gain in ``F`` (measured in the Monte Carlo: README, Figure 8).
+
+The shared circle's search: a grid of centres about the targets' centroid
+(steps of ``shared_center_step_m``) by radii from the minimum turn radius to
+``shared_radius_max_m`` (steps of ``shared_radius_step_m``), scored in one
+line-of-sight batch on a cheaper ``F`` (a third of the phases, at most 48 of
+the targets); the best four on the full ``F``; then a pattern search on
+(east, north, radius) with halving steps on half the phases and at most 96
+targets, its end point kept if its full ``F`` is higher.  Circles passing over buildings that reach the flight altitude
+are not candidates.
+
+Pure: arrays and dataclasses in, dataclasses out; no randomness.
+"""
+
+from __future__ import annotations
+
+__all__ = ["SHARED_GROUP", "FleetLayout", "choose_layout", "groups_visibility", "shared_circle", "shared_visibility"]
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import Airframe, Area, Building, Camera
+from ..settings import LoiterSettings
+from .loiter import LoiterCircle, _Keepout, circle_points
+from .visibility import LineOfSight, boresight_towards, in_camera_cone
+
+SHARED_GROUP = -2
+"""Group id of the shared circle (every vehicle flies it; no single group owns it)."""
+
+_POLLS = 12  # pattern-search polls on the shared circle
+_SCREEN_TARGETS = 48  # targets (evenly spread over the list) when screening the grid
+_SEARCH_TARGETS = 96  # targets in the pattern search
+_FINALISTS = 4  # screened candidates scored on the full F
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetLayout:
+    """The layout chosen for the fleet.
+
+    Attributes
+    ----------
+    kind : {"groups", "shared"}
+    circles : tuple of LoiterCircle
+        The per-group circles, or the one shared circle (group :data:`SHARED_GROUP`,
+        its ``visibility`` the fleet's ``F``).
+    visibility_groups : float or None
+        ``F`` of the per-group circles (None when not scored).
+    visibility_shared : float or None
+        ``F`` of the shared circle flown or proposed (None when not scored).
+    kept : bool
+        The previous plan's shared circle was kept (hysteresis).
+    """
+
+    kind: Literal["groups", "shared"]
+    circles: tuple[LoiterCircle, ...]
+    visibility_groups: float | None
+    visibility_shared: float | None
+    kept: bool = False
+
+
+def _ground(targets_m: np.ndarray) -> np.ndarray:
+    t = np.asarray(targets_m, dtype=float).reshape(-1, 2)
+    if len(t) == 0:
+        raise InputError("a fleet layout needs at least one target")
+    if not np.isfinite(t).all():
+        raise InputError("targets_m has non-finite (NaN or infinite) coordinates")
+    return np.column_stack([t, np.zeros(len(t))])
+
+
+def _seen(
+    points: np.ndarray, aims: np.ndarray, targets: np.ndarray, los: LineOfSight, camera: Camera
+) -> np.ndarray:
+    """(p, m) bool: camera at each point (aimed at its aim on the ground) sees each target."""
+    bore = boresight_towards(points, np.column_stack([aims, np.zeros(len(aims))]))
+    ok = in_camera_cone(points, bore, targets, camera)
+    if ok.any():
+        ok &= ~los.blocked_pairs(points, targets, mask=ok)
+    return ok
+
+
+def _phases(samples: int, vehicles: int) -> int:
+    """Phase samples: a multiple of the number of vehicles, at least ``samples``."""
+    return vehicles * max(1, -(-samples // vehicles))
+
+
+def shared_visibility(
+    centers_m: np.ndarray,
+    radii_m: np.ndarray,
+    targets_m: np.ndarray,
+    n_vehicles: int,
+    *,
+    los: LineOfSight,
+    altitude_m: float,
+    camera: Camera,
+    samples: int = 36,
+    aim_m: Sequence[float] | None = None,
+) -> np.ndarray:
+    """``F`` of shared circles flown by ``n_vehicles`` evenly spaced vehicles.
+
+    Parameters
+    ----------
+    centers_m : (c, 2) float, ENU m
+    radii_m : (c,) float, m
+    targets_m : (m, 2) float, ENU m
+        On the ground (z = 0); m >= 1.
+    n_vehicles : int
+        At least 1.
+    los : LineOfSight
+    altitude_m : float, m
+    camera : Camera
+    samples : int
+        Phase samples K (rounded up to a multiple of ``n_vehicles``).
+    aim_m : (2,) float, optional, ENU m
+        Where every camera is aimed; default the targets' centroid.
+
+    Returns
+    -------
+    (c,) float
+        Mean over phases and targets of "some vehicle sees the target", in [0, 1].
+    """
+    if n_vehicles < 1:
+        raise InputError(f"a shared circle needs at least one vehicle, got {n_vehicles}")
+    tgt = _ground(targets_m)
+    centers = np.asarray(centers_m, dtype=float).reshape(-1, 2)
+    radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (len(centers),))
+    aim = tgt[:, :2].mean(axis=0) if aim_m is None else np.asarray(aim_m, dtype=float).reshape(2)
+    k = _phases(samples, n_vehicles)
+    ang = 2.0 * np.pi * np.arange(k) / k
+    pts = np.empty((len(centers), k, 3))
+    pts[..., 0] = centers[:, :1] + radii[:, None] * np.cos(ang)
+    pts[..., 1] = centers[:, 1:] + radii[:, None] * np.sin(ang)
+    pts[..., 2] = altitude_m
+    flat = pts.reshape(-1, 3)
+    seen = _seen(flat, np.broadcast_to(aim, (len(flat), 2)), tgt, los, camera).reshape(len(centers), k, len(tgt))
+    union = seen.copy()
+    for i in range(1, n_vehicles):
+        union |= np.roll(seen, i * k // n_vehicles, axis=1)
+    return union.mean(axis=(1, 2))
+
+
+def groups_visibility(
+    circles: Sequence[LoiterCircle],
+    targets_m: np.ndarray,
+    *,
+    los: LineOfSight,
+    camera: Camera,
+    samples: int = 36,
+) -> float:
+    """``F`` of separate circles, one vehicle each, with unrelated phases.
+
+    Parameters
+    ----------
+    circles : sequence of LoiterCircle
+        Each camera is aimed at its circle's ``aim_m``.
+    targets_m : (m, 2) float, ENU m
+    los : LineOfSight
+    camera : Camera
+    samples : int
+        Points per circle.
+
+    Returns
+    -------
+    float
+        ``mean_j [1 - prod_c (1 - p_cj)]`` in [0, 1] (0 with no circles).
+    """
+    tgt = _ground(targets_m)
+    if not circles:
+        return 0.0
+    miss = np.ones(len(tgt))
+    for c in circles:
+        pts = circle_points(np.array([c.center_m]), c.radius_m, c.altitude_m, samples)[0]
+        p = _seen(pts, np.broadcast_to(np.asarray(c.aim_m, float), (len(pts), 2)), tgt, los, camera).mean(axis=0)
+        miss *= 1.0 - p
+    return float(np.mean(1.0 - miss))
+
+
+def shared_circle(
+    targets_m: np.ndarray,
+    n_vehicles: int,
+    *,
+    los: LineOfSight,
+    airframe: Airframe,
+    camera: Camera,
+    flight_area: Area,
+    settings: LoiterSettings = LoiterSettings(),
+    obstacles: Sequence[Building] = (),
+) -> LoiterCircle:
+    """The shared circle of best ``F`` (grid, then pattern search; module docstring).
+
+    Parameters
+    ----------
+    targets_m : (m, 2) float, ENU m
+        Targets on free ground; m >= 1.
+    n_vehicles : int
+    los : LineOfSight
+    airframe : Airframe
+        ``turn_radius_min_m`` is the smallest radius, ``altitude_m`` the altitude.
+    camera : Camera
+    flight_area : Area
+        Where the centre may lie.
+    settings : LoiterSettings
+        ``shared_*`` keys and ``direction``.
+    obstacles : sequence of Building
+        Buildings the circle must not pass over (those reaching the flight altitude).
+
+    Returns
+    -------
+    LoiterCircle
+        Group :data:`SHARED_GROUP`; ``visibility`` is ``F``; ``visibility_centroid``
+        is ``F`` of the minimum-radius circle on the targets' centroid.
+    """
+    tgt = _ground(targets_m)
+    xy = tgt[:, :2]
+    aim = xy.mean(axis=0)
+    r_min = float(airframe.turn_radius_min_m)
+    r_max = max(r_min, float(settings.shared_radius_max_m))
+    step = float(settings.shared_center_step_m)
+    evaluations = 0
+    keepouts: dict[float, _Keepout] = {}
+
+    def clamp(c: np.ndarray) -> np.ndarray:
+        return np.column_stack([
+            np.clip(c[:, 0], flight_area.x_min_m, flight_area.x_max_m),
+            np.clip(c[:, 1], flight_area.y_min_m, flight_area.y_max_m),
+        ])
+
+    def feasible(c: np.ndarray, r: np.ndarray) -> np.ndarray:
+        if not obstacles:
+            return np.ones(len(c), bool)
+        ok = np.ones(len(c), bool)
+        for rad in np.unique(r):
+            ko = keepouts.setdefault(float(rad), _Keepout(obstacles, float(rad)))
+            sel = r == rad
+            ok[sel] = ko.ok(c[sel])
+        return ok
+
+    def score(c: np.ndarray, r: np.ndarray, *, phases: int = settings.shared_samples, sub: np.ndarray | None = None) -> np.ndarray:
+        nonlocal evaluations
+        evaluations += len(c)
+        pts = xy if sub is None else xy[sub]
+        return shared_visibility(c, r, pts, n_vehicles, los=los, altitude_m=airframe.altitude_m, camera=camera,
+                                 samples=phases, aim_m=aim)
+
+    m = len(xy)
+    screen = None if m <= _SCREEN_TARGETS else np.linspace(0, m - 1, _SCREEN_TARGETS).round().astype(np.int64)
+    medium = None if m <= _SEARCH_TARGETS else np.linspace(0, m - 1, _SEARCH_TARGETS).round().astype(np.int64)
+    phases_screen = max(n_vehicles, settings.shared_samples // 3)
+    phases_search = max(n_vehicles, settings.shared_samples // 2)
+
+    offsets = step * np.array([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=float)
+    centers = clamp(np.vstack([aim + offsets, [flight_area.center_m]]))
+    radii = np.arange(r_min, r_max + 1e-9, float(settings.shared_radius_step_m))
+    cand_c = np.repeat(centers, len(radii), axis=0)
+    cand_r = np.tile(radii, len(centers))
+    ok = feasible(cand_c, cand_r)
+    v_centroid = float(score(clamp(aim[None, :]), np.array([r_min]))[0])
+    if not ok.any():  # every ring meets a tall building: take the grid's best anyway
+        ok[:] = True
+    cand_c, cand_r = cand_c[ok], cand_r[ok]
+    # screen the grid cheaply, score the finalists on the full F
+    sv = score(cand_c, cand_r, phases=phases_screen, sub=screen)
+    top = np.argsort(-sv, kind="stable")[:_FINALISTS]
+    fv = score(cand_c[top], cand_r[top])
+    i = int(top[int(np.argmax(fv))])
+    best_c, best_r, best_v = cand_c[i], float(cand_r[i]), float(fv.max())
+
+    # pattern search on (east, north, radius) on a cheaper F, its end point scored on the full F
+    moves = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+    d_xy, d_r = step / 2.0, float(settings.shared_radius_step_m) / 2.0
+    c_s, r_s = best_c, best_r
+    v_s = float(score(c_s[None, :], np.array([r_s]), phases=phases_search, sub=medium)[0])
+    for _ in range(_POLLS):
+        if d_xy < settings.local_tolerance_m and d_r < settings.local_tolerance_m:
+            break
+        c = clamp(c_s[None, :] + moves[:, :2] * d_xy)
+        r = np.clip(r_s + moves[:, 2] * d_r, r_min, r_max)
+        keep = feasible(c, r) & ((np.abs(c - c_s).sum(axis=1) > 1e-9) | (np.abs(r - r_s) > 1e-9))
+        if keep.any():
+            vv = score(c[keep], r[keep], phases=phases_search, sub=medium)
+            j = int(np.argmax(vv))
+            if vv[j] > v_s + 1e-12:
+                c_s, r_s, v_s = c[keep][j], float(r[keep][j]), float(vv[j])
+                continue
+        d_xy, d_r = d_xy / 2.0, d_r / 2.0
+    if np.abs(c_s - best_c).sum() > 1e-9 or abs(r_s - best_r) > 1e-9:
+        v_end = float(score(c_s[None, :], np.array([r_s]))[0])
+        if v_end > best_v:
+            best_c, best_r, best_v = c_s, r_s, v_end
+
+    rel = xy - best_c
+    slant = np.sqrt(np.maximum(np.linalg.norm(rel, axis=1) - best_r, 0.0) ** 2 + airframe.altitude_m**2)
+    return LoiterCircle(
+        group=SHARED_GROUP,
+        center_m=(float(best_c[0]), float(best_c[1])),
+        radius_m=best_r,
+        altitude_m=float(airframe.altitude_m),
+        direction=settings.direction,
+        visibility=best_v,
+        visibility_centroid=v_centroid,
+        visibility_paper=None,
+        center_paper_m=None,
+        mean_slant_range_m=float(slant.mean()),
+        aim_m=(float(aim[0]), float(aim[1])),
+        n_targets=len(xy),
+        evaluations=evaluations,
+    )
+
+
+def choose_layout(
+    group_circles: Sequence[LoiterCircle],
+    targets_m: np.ndarray,
+    n_vehicles: int,
+    *,
+    los: LineOfSight,
+    airframe: Airframe,
+    camera: Camera,
+    flight_area: Area,
+    settings: LoiterSettings = LoiterSettings(),
+    obstacles: Sequence[Building] = (),
+    previous_shared: LoiterCircle | None = None,
+) -> FleetLayout:
+    """The fleet's layout: the per-group circles or one shared circle.
+
+    Parameters
+    ----------
+    group_circles : sequence of LoiterCircle
+        From :func:`.loiter.plan_circles`.
+    targets_m : (m, 2) float, ENU m
+        Every planned target on free ground (may be empty: the groups are kept).
+    n_vehicles : int
+        Vehicles that will fly the layout.
+    los, airframe, camera, flight_area, obstacles
+        As for :func:`shared_circle`.
+    settings : LoiterSettings
+        ``layout``, ``shared_*``.
+    previous_shared : LoiterCircle, optional
+        The shared circle of the previous plan, kept while within
+        ``shared_hysteresis`` of the best.
+
+    Returns
+    -------
+    FleetLayout
+    """
+    groups = tuple(group_circles)
+    xy = np.asarray(targets_m, dtype=float).reshape(-1, 2)
+    if settings.layout == "groups" or n_vehicles < 1 or len(xy) == 0 or not groups:
+        return FleetLayout(kind="groups", circles=groups, visibility_groups=None, visibility_shared=None)
+    shared = shared_circle(xy, n_vehicles, los=los, airframe=airframe, camera=camera, flight_area=flight_area,
+                           settings=settings, obstacles=obstacles)
+    f_groups = None
+    if settings.layout == "auto":
+        f_groups = groups_visibility(groups[:n_vehicles], xy, los=los, camera=camera, samples=settings.shared_samples)
+    best = max(shared.visibility, f_groups if f_groups is not None else -1.0)
+    if previous_shared is not None and previous_shared.radius_m >= airframe.turn_radius_min_m:
+        v_prev = float(shared_visibility(np.array([previous_shared.center_m]), np.array([previous_shared.radius_m]), xy,
+                                         n_vehicles, los=los, altitude_m=airframe.altitude_m, camera=camera,
+                                         samples=settings.shared_samples, aim_m=shared.aim_m)[0])
+        if v_prev >= best - settings.shared_hysteresis:
+            kept = replace(previous_shared, visibility=v_prev, aim_m=shared.aim_m, n_targets=shared.n_targets,
+                           direction=settings.direction, altitude_m=float(airframe.altitude_m))
+            return FleetLayout(kind="shared", circles=(kept,), visibility_groups=f_groups, visibility_shared=v_prev,
+                               kept=True)
+    if f_groups is not None and f_groups >= shared.visibility:
+        return FleetLayout(kind="groups", circles=groups, visibility_groups=f_groups, visibility_shared=shared.visibility)
+    return FleetLayout(kind="shared", circles=(shared,), visibility_groups=f_groups, visibility_shared=shared.visibility)

@@ -1,0 +1,237 @@
+"""Fleet layouts: the fleet objective F, the shared circle, the choice and its hysteresis."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.config import load_scenario, scenario_from_mapping
+from gcs_planner.errors import InputError
+from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM
+from gcs_planner.model import Airframe, Area, Building, Camera
+from gcs_planner.planning.city import random_buildings, sample_free_ground
+from gcs_planner.planning.layout import (
+    SHARED_GROUP,
+    choose_layout,
+    groups_visibility,
+    shared_circle,
+    shared_visibility,
+)
+from gcs_planner.planning.loiter import LoiterCircle, LoiterSettings, circle_points
+from gcs_planner.planning.missions import loiter_changed, loiter_key
+from gcs_planner.planning.pipeline import PlanningContext, build_plan
+from gcs_planner.planning.visibility import LineOfSight, boresight_towards, camera_visible
+
+PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
+AIRFRAME = Airframe(speed_min_m_s=20, speed_max_m_s=30, turn_radius_min_m=200, altitude_m=100)
+CAMERA = Camera(fov_deg=120, range_max_m=800)
+AREA = Area(x_min_m=0, x_max_m=500, y_min_m=0, y_max_m=700)
+FLIGHT = AREA.grown(200)
+
+
+def _circle(center, radius=200.0, aim=None, group=0) -> LoiterCircle:
+    aim = center if aim is None else aim
+    return LoiterCircle(
+        group=group, center_m=tuple(center), radius_m=radius, altitude_m=100.0, direction="ccw", visibility=0.0,
+        visibility_centroid=0.0, visibility_paper=None, center_paper_m=None, mean_slant_range_m=0.0, aim_m=tuple(aim),
+        n_targets=1, evaluations=0,
+    )
+
+
+@pytest.fixture(scope="module")
+def city():
+    rng = np.random.default_rng(4)
+    buildings = random_buildings(AREA, count=40, height_m=(5, 50), size_m=(10, 60), street_m=8, rng=rng)
+    los = LineOfSight.from_buildings(buildings)
+    targets = sample_free_ground(buildings, AREA, 120, rng=rng)
+    return buildings, los, targets
+
+
+def _brute_shared(center, radius, targets, n, los, k):
+    """F by the camera model, vehicle by vehicle, phase by phase (no shortcuts)."""
+    aim = np.array([*targets.mean(axis=0), 0.0])
+    tgt = np.column_stack([targets, np.zeros(len(targets))])
+    seen = np.zeros((k, len(targets)), bool)
+    for step in range(k):
+        ang = 2 * np.pi * (step + np.arange(n) * k / n) / k
+        uav = np.column_stack([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang), np.full(n, 100.0)])
+        seen[step] = camera_visible(los, uav, boresight_towards(uav, aim), tgt, CAMERA).any(axis=0)
+    return seen.mean()
+
+
+def test_shared_visibility_is_the_camera_model_over_evenly_spaced_vehicles(city) -> None:
+    _, los, targets = city
+    for n in (1, 2, 3):
+        f = shared_visibility(np.array([[250.0, 350.0]]), np.array([380.0]), targets, n, los=los, altitude_m=100.0,
+                              camera=CAMERA, samples=36)
+        assert f[0] == pytest.approx(_brute_shared((250.0, 350.0), 380.0, targets, n, los, 36), abs=1e-12)
+
+
+def test_more_vehicles_never_see_less(city) -> None:
+    _, los, targets = city
+    c = np.array([[250.0, 350.0], [100.0, 500.0]])
+    r = np.array([300.0, 450.0])
+    f = [shared_visibility(c, r, targets, n, los=los, altitude_m=100.0, camera=CAMERA, samples=24) for n in (1, 2, 3, 4, 6)]
+    for lo, hi in zip(f, f[1:]):
+        assert (hi >= lo - 1e-12).all()  # 24 phases: 1 | 2 | 4 and 3 | 6 nest; 2 -> 3 is not a refinement
+    assert (f[-1] >= f[0]).all() and (f[-1] <= 1.0).all()
+
+
+def test_groups_visibility_is_one_minus_the_product_of_misses(city) -> None:
+    _, los, targets = city
+    circles = [_circle((100.0, 200.0), aim=(120.0, 220.0)), _circle((380.0, 520.0), aim=(350.0, 500.0), group=1)]
+    tgt = np.column_stack([targets, np.zeros(len(targets))])
+    miss = np.ones(len(targets))
+    for c in circles:
+        pts = circle_points(np.array([c.center_m]), c.radius_m, 100.0, 36)[0]
+        p = camera_visible(los, pts, boresight_towards(pts, np.array([*c.aim_m, 0.0])), tgt, CAMERA).mean(axis=0)
+        miss *= 1 - p
+    assert groups_visibility(circles, targets, los=los, camera=CAMERA, samples=36) == pytest.approx(1 - miss.mean())
+    one = groups_visibility(circles[:1], targets, los=los, camera=CAMERA, samples=36)
+    assert one <= groups_visibility(circles, targets, los=los, camera=CAMERA, samples=36)
+
+
+def test_shared_circle_invariants(city) -> None:
+    buildings, los, targets = city
+    s = LoiterSettings()
+    c = shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, settings=s)
+    assert c.group == SHARED_GROUP
+    assert AIRFRAME.turn_radius_min_m <= c.radius_m <= s.shared_radius_max_m
+    assert FLIGHT.contains(np.array([c.center_m]))[0]
+    again = shared_visibility(np.array([c.center_m]), np.array([c.radius_m]), targets, 3, los=los, altitude_m=100.0,
+                              camera=CAMERA, samples=s.shared_samples, aim_m=c.aim_m)[0]
+    assert c.visibility == pytest.approx(again, abs=1e-12)
+    assert c.visibility >= c.visibility_centroid - 1e-12  # never below the minimum-radius circle on the centroid
+    assert shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, settings=s) == c
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 4))
+def test_shared_circle_never_below_the_grid_start(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    buildings = random_buildings(AREA, count=25, height_m=(5, 50), size_m=(10, 60), street_m=8, rng=rng)
+    los = LineOfSight.from_buildings(buildings)
+    targets = sample_free_ground(buildings, AREA, int(rng.integers(1, 80)), rng=rng)
+    s = LoiterSettings(shared_samples=12)
+    c = shared_circle(targets, n, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, settings=s)
+    assert 0.0 <= c.visibility_centroid <= c.visibility <= 1.0
+    assert AIRFRAME.turn_radius_min_m <= c.radius_m <= s.shared_radius_max_m
+
+
+def test_shared_circle_keeps_off_tall_buildings() -> None:
+    tower = Building(footprint_m=[(420, 330), (460, 330), (460, 370), (420, 370)], height_m=150.0)
+    los = LineOfSight.from_buildings([tower])
+    rng = np.random.default_rng(2)
+    targets = rng.uniform([150, 250], [350, 450], (60, 2))
+    free = shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT)
+    kept = shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, obstacles=[tower])
+    corners = np.array(tower.footprint_m, float)
+    d = np.linalg.norm(corners - np.array(kept.center_m), axis=1)
+    assert d.max() < kept.radius_m or d.min() > kept.radius_m  # the ring does not cross the tower
+    assert kept.visibility <= free.visibility + 1e-12
+
+
+def test_choose_layout_modes_and_hysteresis(city) -> None:
+    _, los, targets = city
+    groups = (_circle((120.0, 150.0), aim=(120.0, 150.0)), _circle((380.0, 550.0), aim=(380.0, 550.0), group=1),
+              _circle((250.0, 350.0), aim=(250.0, 350.0), group=2))
+    kw = dict(los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT)
+    forced = choose_layout(groups, targets, 3, settings=LoiterSettings(layout="groups"), **kw)
+    assert forced.kind == "groups" and forced.circles == groups and forced.visibility_shared is None
+    shared = choose_layout(groups, targets, 3, settings=LoiterSettings(layout="shared"), **kw)
+    assert shared.kind == "shared" and len(shared.circles) == 1 and shared.visibility_groups is None
+    auto = choose_layout(groups, targets, 3, settings=LoiterSettings(), **kw)
+    assert auto.visibility_groups is not None and auto.visibility_shared is not None
+    assert auto.kind == ("shared" if auto.visibility_shared > auto.visibility_groups else "groups")
+    best = max(auto.visibility_groups, auto.visibility_shared)
+    # a previous shared circle slightly worse than the best is kept; a much worse one is not
+    near = replace(shared.circles[0], center_m=(shared.circles[0].center_m[0] + 10.0, shared.circles[0].center_m[1]))
+    kept = choose_layout(groups, targets, 3, settings=LoiterSettings(shared_hysteresis=0.05), previous_shared=near, **kw)
+    assert kept.kept and kept.kind == "shared" and kept.circles[0].center_m == near.center_m
+    assert kept.visibility_shared >= best - 0.05
+    far = replace(near, center_m=(1500.0, 1500.0))
+    moved = choose_layout(groups, targets, 3, settings=LoiterSettings(shared_hysteresis=0.05), previous_shared=far, **kw)
+    assert not moved.kept and moved.circles[0].center_m != far.center_m
+    strict = choose_layout(groups, targets, 3, settings=LoiterSettings(shared_hysteresis=0.0), previous_shared=near, **kw)
+    assert not strict.kept or strict.visibility_shared >= best  # kept only when at least as good
+
+
+def test_bad_inputs_are_input_errors(city) -> None:
+    _, los, targets = city
+    with pytest.raises(InputError, match="at least one target"):
+        shared_circle(np.zeros((0, 2)), 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT)
+    with pytest.raises(InputError, match="non-finite"):
+        groups_visibility([_circle((0.0, 0.0))], np.array([[np.nan, 1.0]]), los=los, camera=CAMERA)
+    with pytest.raises(InputError, match="at least one vehicle"):
+        shared_visibility(np.zeros((1, 2)), np.array([200.0]), targets, 0, los=los, altitude_m=100.0, camera=CAMERA)
+    with pytest.raises(InputError, match="layout"):
+        LoiterSettings(layout="ring")  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- in the pipeline
+
+
+def test_shared_plan_spaces_every_vehicle_round_one_circle() -> None:
+    s = load_scenario(PAPER)
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    assert plan.layout == "shared"
+    [c] = plan.circles
+    a = sorted(plan.assignment.assignments, key=lambda x: x.slot)
+    assert [x.slot for x in a] == [0, 1, 2] and {x.n_sharing for x in a} == {3} and {x.group_id for x in a} == {SHARED_GROUP}
+    for vid, items in plan.missions.items():
+        [loiter] = [it for it in items if it.command == MAV_CMD_NAV_LOITER_UNLIM]
+        assert abs(loiter.param3) == pytest.approx(c.radius_m, abs=1.0)
+    # the next plan keeps the circle (hysteresis), so no aircraft would get a new mission
+    nxt = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(2), clock=lambda: 0.0, previous=plan)
+    assert nxt.layout == "shared" and nxt.circles[0].center_m == c.center_m and nxt.circles[0].radius_m == c.radius_m
+    assert not loiter_changed(loiter_key(c), loiter_key(nxt.circles[0]), 15.0)
+
+
+def test_paper_preset_flies_one_circle_per_group() -> None:
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["planner"]["preset"] = "paper"
+    s = scenario_from_mapping(doc, source="test")
+    assert s.planner.loiter.layout == "groups"
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    assert plan.layout == "groups" and len(plan.circles) == 3
+
+
+def test_a_shared_circle_too_big_for_the_fence_falls_back_to_groups() -> None:
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["planner"]["geofence"] = {"polygon_m": [[-150, -150], [650, -150], [650, 850], [-150, 850]], "margin_m": 10}
+    doc["planner"]["loiter"] = {"layout": "shared", "shared_radius_max_m": 600}
+    s = scenario_from_mapping(doc, source="test")
+    s = replace(s, planner=replace(s.planner, loiter=replace(s.planner.loiter, shared_radius_step_m=400.0)))
+    ctx = PlanningContext.from_scenario(s)
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0, context=ctx)
+    if plan.layout == "shared":  # the search found a ring that fits: it must really fit
+        assert s.geofence.contains(np.array([plan.circles[0].center_m]), radius_m=plan.circles[0].radius_m)[0]
+    else:
+        assert any("shared circle does not fit" in w for w in plan.warnings) and len(plan.circles) == 3
+
+
+def test_loiter_changed_is_the_daemons_rule() -> None:
+    key = (10.0, 20.0, 300.0, "ccw")
+    assert loiter_changed(None, key, 15.0)
+    assert not loiter_changed(key, (20.0, 25.0, 300.3, "ccw"), 15.0)
+    assert loiter_changed(key, (30.0, 20.0, 300.0, "ccw"), 15.0)
+    assert loiter_changed(key, (10.0, 20.0, 301.0, "ccw"), 15.0)
+    assert loiter_changed(key, (10.0, 20.0, 300.0, "cw"), 15.0)
+
+
+def test_layout_config_keys_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_planner.cli import main
+
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["planner"]["loiter"] = {"layout": "ring", "shared_hysteresis": 2}
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    assert main(["plan", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "planner.loiter.layout" in err and "planner.loiter.shared_hysteresis" in err
