@@ -182,6 +182,9 @@ class LoiterModel(_Section):
     shared_radius_step_m: PositiveReal = _LOITER.shared_radius_step_m
     shared_center_step_m: PositiveReal = _LOITER.shared_center_step_m
     shared_hysteresis: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)] = _LOITER.shared_hysteresis
+    phase_keeping: StrictBool = _LOITER.phase_keeping
+    phase_gain_1_s: NonNegReal = _LOITER.phase_gain_1_s
+    phase_deadband_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)] = _LOITER.phase_deadband_deg
 
 
 class TreeModel(_Section):
@@ -751,6 +754,9 @@ def _planner_settings(p: PlannerModel) -> PlannerSettings:
             shared_radius_step_m=lo.shared_radius_step_m,
             shared_center_step_m=lo.shared_center_step_m,
             shared_hysteresis=lo.shared_hysteresis,
+            phase_keeping=lo.phase_keeping,
+            phase_gain_1_s=lo.phase_gain_1_s,
+            phase_deadband_deg=lo.phase_deadband_deg,
         ),
         transition=TransitionSettings(
             method=_preset(tr, "method", p.preset, "tree"),

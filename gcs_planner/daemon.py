@@ -36,17 +36,21 @@ import numpy as np
 
 from .fleet import Fleet, FleetEvent, VehicleRecord
 from .geo import enu_to_geodetic, geodetic_to_enu
-from .mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from .mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 from .mavlink.mission_job import MissionJob
 from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
+from .mavlink.vehicle import CommandMachine
 from .model import Plan, Scenario, VehicleState
 from .planning.geofence import check_mission
 from .planning.missions import MissionItem, loiter_changed, loiter_key
+from .planning.phasing import SPEED_STEP_M_S, plan_speeds
 from .planning.pipeline import PlanningContext, build_plan
 from .tracks.feed import TrackIngest, TrackSource
 from .tracks.table import TrackTable
 
 _log = logging.getLogger("gcs_planner.daemon")
+
+_PHASE_PERIOD_S = 1.0  # phase keeping runs once a second (daemon clock)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -154,6 +158,8 @@ class Daemon:
         self._tracks_at_plan = 0
         self._pending_event: str | None = "start"
         self.upload_times_s: list[float] = []
+        self.speed_commands: dict[int, float] = {}  # last airspeed demand sent per sysid (phase keeping)
+        self._next_phase_s = -math.inf
 
     # ------------------------------------------------------------------ loop
 
@@ -177,6 +183,30 @@ class Daemon:
         self.table.prune(now)
         if self._plan_due(now):
             self._plan(now, pnow)
+        if now >= self._next_phase_s:
+            self._next_phase_s = now + _PHASE_PERIOD_S
+            self._keep_phases(pnow)
+
+    def _keep_phases(self, pnow: float) -> None:
+        """Phase keeping on shared circles: DO_CHANGE_SPEED where the demand moved by a step."""
+        if self.plan is None:
+            return
+        pairs = [(rec, vs) for rec, vs in self.vehicle_states() if rec.job is None or rec.job.done]
+        by_id = {rec.sysid: rec for rec, _ in pairs}
+        speeds = plan_speeds(self.plan, {vs.id: vs.position_m for _, vs in pairs}, {vs.id: vs.course_rad for _, vs in pairs},
+                             airframe=self.scenario.airframe, settings=self.scenario.planner.loiter)
+        for sysid, v in speeds.items():
+            rec = by_id.get(sysid)
+            if rec is None or abs(self.speed_commands.get(sysid, math.inf) - v) < SPEED_STEP_M_S:
+                continue
+            self.speed_commands[sysid] = v
+            cmd = CommandMachine(
+                MAV_CMD_DO_CHANGE_SPEED, (0.0, v, -1.0, 0.0, 0.0, 0.0, 0.0), target_system=sysid,
+                target_component=rec.telemetry.compid, own_system=self.fleet.own_sysid,
+            )
+            rec.machines.append(cmd)
+            self.fleet.send_to(rec, cmd.start(pnow))
+            _log.debug("sys %d: airspeed %.1f m/s (phase keeping)", sysid, v)
 
     def run(self, should_stop: Callable[[], bool], *, idle_s: float = 0.005, on_step: Callable[[], None] | None = None) -> None:
         """Step until ``should_stop()``; sleeps ``idle_s`` between passes."""

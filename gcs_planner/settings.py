@@ -124,6 +124,13 @@ class LoiterSettings:
     shared_hysteresis : float
         A re-plan keeps the previous shared circle while its ``F`` is within
         this of the best candidate's.
+    phase_keeping : bool
+        Space the vehicles sharing a circle evenly while they loiter, with
+        airspeed demands (:mod:`gcs_planner.planning.phasing`).
+    phase_gain_1_s : float, 1/s
+        Airspeed change per metre of arc-length error.
+    phase_deadband_deg : float, deg
+        No airspeed correction while every vehicle is within this of its slot.
     """
 
     samples: int = 72
@@ -151,6 +158,9 @@ class LoiterSettings:
     shared_radius_step_m: float = 40.0
     shared_center_step_m: float = 60.0
     shared_hysteresis: float = 0.05
+    phase_keeping: bool = True
+    phase_gain_1_s: float = 0.03
+    phase_deadband_deg: float = 5.0
 
     def __post_init__(self) -> None:
         if self.samples < 3:
@@ -166,6 +176,10 @@ class LoiterSettings:
         for name in ("shared_radius_max_m", "shared_radius_step_m", "shared_center_step_m"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise InputError(f"loiter {name} must be a positive number, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.phase_gain_1_s) and self.phase_gain_1_s >= 0):
+            raise InputError(f"loiter phase_gain_1_s must be a non-negative number, got {self.phase_gain_1_s!r}")
+        if not (np.isfinite(self.phase_deadband_deg) and 0 <= self.phase_deadband_deg <= 180):
+            raise InputError(f"loiter phase_deadband_deg must be in [0, 180], got {self.phase_deadband_deg!r}")
         if not (np.isfinite(self.shared_hysteresis) and 0 <= self.shared_hysteresis <= 1):
             raise InputError(f"loiter shared_hysteresis must be in [0, 1], got {self.shared_hysteresis!r}")
         if self.flight_margin_m is not None and not (np.isfinite(self.flight_margin_m) and self.flight_margin_m >= 0):

@@ -20,6 +20,7 @@ from gcs_planner.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.mavlink.mission_job import MissionJob
+from gcs_planner.mavlink.vehicle import CommandMachine
 from gcs_planner.mavlink.tlog import TlogWriter
 from gcs_planner.tracks.feed import TrackIngest, TrackSource
 from gcs_planner.tracks.table import TrackTable
@@ -128,6 +129,18 @@ def test_restarted_daemon_keeps_missions_that_match(flown) -> None:
         cx, cy, r, d = rec.uploaded_key
         ox, oy, orr, od = flown_circles[sysid]
         assert math.hypot(cx - ox, cy - oy) < 2.0 and r == pytest.approx(orr, abs=1.0) and d == od
+
+
+def test_phase_keeping_airspeeds_reach_the_aircraft(flown) -> None:
+    _, sim, daemon, _, _ = flown
+    assert daemon.plan.layout == "shared"
+    assert set(daemon.speed_commands) == {1, 2, 3}  # DO_CHANGE_SPEED sent to every aircraft on the shared circle
+    truth = sim.truth()
+    for i, sysid in enumerate(truth.sysids.tolist()):
+        assert sim.autopilots[i].speed_m_s == pytest.approx(daemon.speed_commands[sysid])  # accepted and applied
+        assert 20.0 <= daemon.speed_commands[sysid] <= 30.0
+    rec = daemon.fleet.vehicles[1]
+    assert not any(isinstance(m, CommandMachine) and not m.done for m in rec.machines)  # acknowledged
 
 
 def test_restarted_daemon_keeps_the_shared_circle_its_fleet_flies(flown) -> None:

@@ -31,7 +31,9 @@ item by item as the SITL's mission server does (:func:`sitl.mission.item_from_me
 installed, set to item 1 and flown in AUTO, for the aircraft whose circle
 changed by the daemon's rule (:func:`~gcs_planner.planning.missions.loiter_changed`,
 ``daemon.circle_tolerance_m``); the others keep flying their mission, as
-with the daemon.  Guidance ``tree``: every ``dt``
+with the daemon.  Every second the phase keeping of shared circles
+(:func:`~gcs_planner.planning.phasing.plan_speeds`) sets the airspeed demands
+the daemon would send as DO_CHANGE_SPEED.  Guidance ``tree``: every ``dt``
 the paper's tree search (:func:`~gcs_planner.planning.transition.tree_decision`)
 picks a branch towards the assigned circle and its bank angle is commanded
 (:meth:`sitl.sim.Simulation.command_roll`).  In both, the SITL limits banks to
@@ -70,6 +72,7 @@ from gcs_planner.mavlink.link import mavlink2 as _m
 from gcs_planner.model import Area, Building, Plan, Scenario, Tracks, VehicleState
 from gcs_planner.planning.city import random_buildings, sample_free_ground
 from gcs_planner.planning.missions import LoiterKey, MissionItem, loiter_changed, loiter_key
+from gcs_planner.planning.phasing import SPEED_STEP_M_S, plan_speeds
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 from gcs_planner.planning.transition import build_tree, tree_decision
 from gcs_planner.planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
@@ -264,6 +267,21 @@ def _upload(
         ap.set_mode(MODES["AUTO"])
 
 
+def _keep_phases(
+    sim: Simulation, plan: Plan, scenario: Scenario, xyz: np.ndarray, course_rad: np.ndarray, vids: list[int],
+    index_of: dict[int, int], commanded: dict[int, float],
+) -> None:
+    """Phase keeping on shared circles, as the daemon does it: the demands of
+    :func:`~gcs_planner.planning.phasing.plan_speeds` that differ from the last one
+    commanded by at least :data:`SPEED_STEP_M_S` are set as a DO_CHANGE_SPEED sets them."""
+    positions = {vid: (float(xyz[i, 0]), float(xyz[i, 1])) for i, vid in enumerate(vids)}
+    courses = {vid: float(course_rad[i]) for i, vid in enumerate(vids)}
+    for vid, v in plan_speeds(plan, positions, courses, airframe=scenario.airframe, settings=scenario.planner.loiter).items():
+        if abs(commanded.get(vid, math.inf) - v) >= SPEED_STEP_M_S:
+            commanded[vid] = v
+            sim.autopilots[index_of[vid]].speed_m_s = v
+
+
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class _Task:
     """One vehicle's current task from the latest plan."""
@@ -415,6 +433,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     tree_every = max(1, int(round(scenario.planner.transition.tree_step_s)))
     plan: Plan | None = None
     flown: dict[int, LoiterKey] = {}
+    commanded: dict[int, float] = {}
     tasks: dict[int, _Task] = {}
     plans = failures = 0
     plan_ms: dict[str, float] = {}
@@ -466,6 +485,9 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
                 tasks = _tasks(plan)
                 if settings.guidance == "mission":
                     _upload(sim, plan, index_of, flown, scenario.daemon.circle_tolerance_m)
+        if settings.guidance == "mission" and plan is not None:
+            stages.start("planning")
+            _keep_phases(sim, plan, scenario, truth.aircraft_xyz_m, truth.course_rad, vids, index_of, commanded)
         if settings.guidance == "tree" and k % tree_every == 0 and tasks:
             stages.start("planning")
             sim.command_roll(_tree_rolls(sim, scenario, vids, tasks, truth.airspeed_m_s))

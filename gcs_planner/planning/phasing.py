@@ -1,0 +1,190 @@
+"""Phase keeping: airspeeds that space the vehicles sharing a loiter circle evenly.
+
+The assignment spaces the vehicles of a shared circle by their join points
+(:mod:`.assign`), but a vehicle that starts close to the others cannot reach
+every phase on a shortest path, and same-speed loiters keep whatever spacing
+they joined with.  This stage closes the remaining error while they loiter:
+a vehicle ahead of its even slot flies slower, one behind flies faster.
+
+With ``a`` vehicles at polar angles ``theta_i`` about the centre and
+``s = +1`` for a counter-clockwise circle (``-1`` clockwise), the angles
+along the direction of flight ``u_i = s theta_i`` are sorted; the even slots
+are ``u_ref + 2 pi k / a`` for the k-th vehicle in that order, ``u_ref`` the
+circular mean of ``u_(k) - 2 pi k / a`` (so the corrections cancel on
+average); each vehicle's phase error is ``e_k = wrap(u_(k) - 2 pi k / a -
+u_ref)`` (positive: ahead), and its airspeed
+
+    v_k = clip(cruise - gain * R * e_k, speed_min, speed_max)
+
+(a proportional law on the arc-length error ``R e_k``).  Every vehicle flies
+``cruise`` once every ``|e_k|`` is below the dead band.
+
+:func:`plan_speeds` applies it to every circle of a plan that several
+vehicles share, once all of them are on it; the daemon sends the demands as
+``MAV_CMD_DO_CHANGE_SPEED`` and the Monte Carlo sets them on the SITL's
+autopilots the same way.
+
+Pure: arrays and dataclasses in, arrays and dicts out.
+"""
+
+from __future__ import annotations
+
+__all__ = ["ON_CIRCLE_M", "ON_CIRCLE_RAD", "SPEED_STEP_M_S", "phase_errors", "plan_speeds", "spacing_speeds"]
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import Airframe, Plan
+from ..settings import LoiterSettings
+
+ON_CIRCLE_M = 30.0
+"""A vehicle within this of its circle's radius, flying along it, is loitering on it (phase keeping starts)."""
+
+ON_CIRCLE_RAD = math.radians(20.0)
+"""... and within this of the circle's tangent in the loiter direction (not crossing it on a transition)."""
+
+SPEED_STEP_M_S = 0.5
+"""A new airspeed demand is sent only when it differs from the last one by at least this."""
+
+_TWO_PI = 2.0 * np.pi
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.remainder(a + np.pi, _TWO_PI) - np.pi
+
+
+def phase_errors(angles_rad: np.ndarray, *, ccw: bool) -> np.ndarray:
+    """Each vehicle's error from even spacing round one circle (module docstring).
+
+    Parameters
+    ----------
+    angles_rad : (a,) float, rad
+        Polar angles of the vehicles about the circle's centre (ENU, from east).
+    ccw : bool
+        Direction of flight.
+
+    Returns
+    -------
+    (a,) float, rad
+        In (-pi, pi]; positive: ahead of the vehicle's even slot.  Zero for one vehicle.
+    """
+    th = np.asarray(angles_rad, dtype=float).reshape(-1)
+    if not np.isfinite(th).all():
+        raise InputError("phase keeping needs finite vehicle angles")
+    a = len(th)
+    if a < 2:
+        return np.zeros(a)
+    u = np.remainder((1.0 if ccw else -1.0) * th, _TWO_PI)
+    order = np.argsort(u, kind="stable")
+    slots = _TWO_PI * np.arange(a) / a
+    rel = u[order] - slots
+    sin, cos = float(np.sin(rel).sum()), float(np.cos(rel).sum())
+    # no mean direction (offsets cancel, e.g. two vehicles together): the first in flight order keeps its place
+    ref = float(np.arctan2(sin, cos)) if math.hypot(sin, cos) > 1e-9 * a else float(rel[0])
+    err = np.empty(a)
+    err[order] = _wrap(rel - ref)
+    return err
+
+
+def spacing_speeds(
+    angles_rad: np.ndarray,
+    *,
+    ccw: bool,
+    radius_m: float,
+    cruise_m_s: float,
+    speed_min_m_s: float,
+    speed_max_m_s: float,
+    gain_1_s: float,
+    deadband_rad: float,
+) -> np.ndarray:
+    """Airspeed demands that bring the vehicles of one circle to even spacing.
+
+    Parameters
+    ----------
+    angles_rad : (a,) float, rad
+        Polar angles of the vehicles about the centre.
+    ccw : bool
+    radius_m : float, m
+    cruise_m_s, speed_min_m_s, speed_max_m_s : float, m/s
+        The speed flown when spaced, and the envelope.
+    gain_1_s : float, 1/s
+        Speed change per metre of arc-length error.
+    deadband_rad : float, rad
+        No correction while every error is below this.
+
+    Returns
+    -------
+    (a,) float, m/s
+        Within ``[speed_min_m_s, speed_max_m_s]``.
+    """
+    if not speed_min_m_s <= cruise_m_s <= speed_max_m_s:
+        raise InputError(f"cruise {cruise_m_s} m/s is outside the envelope [{speed_min_m_s}, {speed_max_m_s}] m/s")
+    err = phase_errors(angles_rad, ccw=ccw)
+    if len(err) == 0 or np.abs(err).max() < deadband_rad:
+        return np.full(len(err), float(cruise_m_s))
+    return np.clip(cruise_m_s - gain_1_s * radius_m * err, speed_min_m_s, speed_max_m_s)
+
+
+def plan_speeds(
+    plan: Plan,
+    positions_m: Mapping[int, tuple[float, float]],
+    courses_rad: Mapping[int, float],
+    *,
+    airframe: Airframe,
+    settings: LoiterSettings = LoiterSettings(),
+    on_circle_m: float = ON_CIRCLE_M,
+) -> dict[int, float]:
+    """Airspeed demands for the vehicles of ``plan`` that share a circle.
+
+    Parameters
+    ----------
+    plan : Plan
+        Its assignment says which vehicles fly which circle.
+    positions_m : mapping of vehicle id to (east m, north m)
+        Where the vehicles are now (those missing are left out).
+    courses_rad : mapping of vehicle id to rad
+        Their courses over the ground (ENU, counter-clockwise from east).
+    airframe : Airframe
+        The envelope; cruise is its mid speed.
+    settings : LoiterSettings
+        ``phase_keeping``, ``phase_gain_1_s``, ``phase_deadband_deg``.
+    on_circle_m : float, m
+
+    Returns
+    -------
+    dict of vehicle id to m/s
+        For every vehicle on a shared circle: the spacing speed once all of the
+        circle's vehicles are on it (within ``on_circle_m`` of the radius and
+        :data:`ON_CIRCLE_RAD` of the tangent in the loiter direction), else cruise.  Empty when phase keeping is
+        off or nothing is shared.
+    """
+    if not settings.phase_keeping or plan.assignment is None:
+        return {}
+    cruise = 0.5 * (airframe.speed_min_m_s + airframe.speed_max_m_s)
+    circles = {c.group: c for c in plan.circles}
+    sharing: dict[int, list[int]] = {}
+    for a in plan.assignment.assignments:
+        sharing.setdefault(a.group_id, []).append(a.vehicle_id)
+    out: dict[int, float] = {}
+    for gid, vids in sharing.items():
+        c = circles.get(gid)
+        vids = [v for v in vids if v in positions_m and v in courses_rad]
+        if c is None or len(vids) < 2:
+            continue
+        rel = np.array([positions_m[v] for v in vids], dtype=float) - np.asarray(c.center_m, dtype=float)
+        tangent = np.arctan2(rel[:, 1], rel[:, 0]) + (0.5 * np.pi if c.direction == "ccw" else -0.5 * np.pi)
+        heading_err = np.abs(_wrap(np.array([courses_rad[v] for v in vids], dtype=float) - tangent))
+        on = (np.abs(np.hypot(rel[:, 0], rel[:, 1]) - c.radius_m) <= on_circle_m) & (heading_err <= ON_CIRCLE_RAD)
+        if not on.all():
+            out.update({v: cruise for v, o in zip(vids, on, strict=True) if o})
+            continue
+        speeds = spacing_speeds(
+            np.arctan2(rel[:, 1], rel[:, 0]), ccw=c.direction == "ccw", radius_m=c.radius_m, cruise_m_s=cruise,
+            speed_min_m_s=airframe.speed_min_m_s, speed_max_m_s=airframe.speed_max_m_s,
+            gain_1_s=settings.phase_gain_1_s, deadband_rad=np.radians(settings.phase_deadband_deg),
+        )
+        out.update({v: float(x) for v, x in zip(vids, speeds, strict=True)})
+    return out
