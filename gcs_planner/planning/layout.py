@@ -61,8 +61,8 @@ import numpy as np
 from ..errors import InputError
 from ..model import Airframe, Area, Building, Camera
 from ..settings import LoiterSettings
-from .loiter import LoiterCircle, _Keepout, circle_points
-from .visibility import LineOfSight, boresight_towards, in_camera_cone
+from .loiter import LoiterCircle, _check_xy, _clamp, _Keepout, circle_points
+from .visibility import LineOfSight, boresight_towards, camera_visible
 
 SHARED_GROUP = -2
 """Group id of the shared circle (every vehicle flies it; no single group owns it)."""
@@ -99,11 +99,9 @@ class FleetLayout:
 
 
 def _ground(targets_m: np.ndarray) -> np.ndarray:
-    t = np.asarray(targets_m, dtype=float).reshape(-1, 2)
+    t = _check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
     if len(t) == 0:
         raise InputError("a fleet layout needs at least one target")
-    if not np.isfinite(t).all():
-        raise InputError("targets_m has non-finite (NaN or infinite) coordinates")
     return np.column_stack([t, np.zeros(len(t))])
 
 
@@ -112,10 +110,7 @@ def _seen(
 ) -> np.ndarray:
     """(p, m) bool: camera at each point (aimed at its aim on the ground) sees each target."""
     bore = boresight_towards(points, np.column_stack([aims, np.zeros(len(aims))]))
-    ok = in_camera_cone(points, bore, targets, camera)
-    if ok.any():
-        ok &= ~los.blocked_pairs(points, targets, mask=ok)
-    return ok
+    return camera_visible(los, points, bore, targets, camera)
 
 
 def _phases(samples: int, vehicles: int) -> int:
@@ -259,10 +254,7 @@ def shared_circle(
     keepouts: dict[float, _Keepout] = {}
 
     def clamp(c: np.ndarray) -> np.ndarray:
-        return np.column_stack([
-            np.clip(c[:, 0], flight_area.x_min_m, flight_area.x_max_m),
-            np.clip(c[:, 1], flight_area.y_min_m, flight_area.y_max_m),
-        ])
+        return _clamp(c, flight_area)
 
     def feasible(c: np.ndarray, r: np.ndarray) -> np.ndarray:
         if not obstacles:

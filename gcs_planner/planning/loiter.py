@@ -47,8 +47,8 @@ circle so that aircraft sharing one fly it consistently (paper section 3.3).
 
 Circles are chosen independently per group (the fleet layout stage,
 :mod:`.layout`, then decides whether the fleet flies them or one shared
-circle); :func:`plan_circles` reports the pairs that overlap (centres closer than the sum of the radii) for a later
-stage to deconflict, and steers circles off buildings that reach the flight
+circle); :func:`plan_circles` reports the pairs that overlap (centres closer
+than the sum of the radii) for a later stage to deconflict, and steers circles off buildings that reach the flight
 altitude when it can (warning about those it cannot).
 
 Pure: arrays and dataclasses in, dataclasses out; randomness only from the

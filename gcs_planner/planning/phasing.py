@@ -33,12 +33,14 @@ __all__ = ["ON_CIRCLE_M", "ON_CIRCLE_RAD", "SPEED_STEP_M_S", "phase_errors", "pl
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 
 from ..errors import InputError
 from ..model import Airframe, Plan
-from ..settings import LoiterSettings
+from ..settings import LoiterSettings, TransitionSettings
+from .transition import start_situation
 
 ON_CIRCLE_M = 30.0
 """A vehicle within this of its circle's radius, flying along it, is loitering on it (phase keeping starts)."""
@@ -157,9 +159,10 @@ def plan_speeds(
     -------
     dict of vehicle id to m/s
         For every vehicle on a shared circle: the spacing speed once all of the
-        circle's vehicles are on it (within ``on_circle_m`` of the radius and
-        :data:`ON_CIRCLE_RAD` of the tangent in the loiter direction), else cruise.  Empty when phase keeping is
-        off or nothing is shared.
+        circle's vehicles are on it (:func:`.transition.start_situation` says
+        ``on_circle`` within ``on_circle_m`` of the radius and :data:`ON_CIRCLE_RAD`
+        of the tangent), else cruise.  Empty when phase keeping is off or nothing
+        is shared.
     """
     if not settings.phase_keeping or plan.assignment is None:
         return {}
@@ -174,15 +177,20 @@ def plan_speeds(
         vids = [v for v in vids if v in positions_m and v in courses_rad]
         if c is None or len(vids) < 2:
             continue
-        rel = np.array([positions_m[v] for v in vids], dtype=float) - np.asarray(c.center_m, dtype=float)
-        tangent = np.arctan2(rel[:, 1], rel[:, 0]) + (0.5 * np.pi if c.direction == "ccw" else -0.5 * np.pi)
-        heading_err = np.abs(_wrap(np.array([courses_rad[v] for v in vids], dtype=float) - tangent))
-        on = (np.abs(np.hypot(rel[:, 0], rel[:, 1]) - c.radius_m) <= on_circle_m) & (heading_err <= ON_CIRCLE_RAD)
-        if not on.all():
+        ccw = c.direction == "ccw"
+        center = np.asarray(c.center_m, dtype=float)
+        loiter = replace(TransitionSettings(), on_circle_tolerance_m=on_circle_m, on_circle_tolerance_rad=ON_CIRCLE_RAD)
+        on = [
+            start_situation(np.array([*positions_m[v], courses_rad[v]], dtype=float), center, c.radius_m, ccw, loiter)
+            == "on_circle"
+            for v in vids
+        ]
+        if not all(on):
             out.update({v: cruise for v, o in zip(vids, on, strict=True) if o})
             continue
+        rel = np.array([positions_m[v] for v in vids], dtype=float) - center
         speeds = spacing_speeds(
-            np.arctan2(rel[:, 1], rel[:, 0]), ccw=c.direction == "ccw", radius_m=c.radius_m, cruise_m_s=cruise,
+            np.arctan2(rel[:, 1], rel[:, 0]), ccw=ccw, radius_m=c.radius_m, cruise_m_s=cruise,
             speed_min_m_s=airframe.speed_min_m_s, speed_max_m_s=airframe.speed_max_m_s,
             gain_1_s=settings.phase_gain_1_s, deadband_rad=np.radians(settings.phase_deadband_deg),
         )

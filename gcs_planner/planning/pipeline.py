@@ -22,10 +22,10 @@ from ..mav_enums import MAV_CMD_NAV_WAYPOINT
 from ..model import Grouping, Plan, Scenario, Tracks, VehicleState
 from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles
-from .city import buildings_containing
+from .city import buildings_containing, tall_buildings
 from .grouping import group_targets
 from .layout import SHARED_GROUP, FleetLayout, choose_layout
-from .loiter import LoiterCircle, circle_visibility, plan_circles
+from .loiter import LoiterCircle, _flight_area, circle_visibility, plan_circles
 from .missions import LoiterKey, MissionItem, build_mission
 from .transition import Transition, plan_transition
 from .visibility import LineOfSight
@@ -285,11 +285,10 @@ def _layout(
             _area_centre_circle(scenario), group=SHARED_GROUP, center_m=(float(e), float(n_m)), radius_m=float(radius),
             direction=direction,  # type: ignore[arg-type]
         )
-    r = airframe.turn_radius_min_m
-    margin = r if settings.flight_margin_m is None else settings.flight_margin_m
     return choose_layout(
-        circles, xy, n, los=ctx.los, airframe=airframe, camera=scenario.camera, flight_area=scenario.area.grown(margin),
-        settings=settings, obstacles=[b for b in scenario.buildings if b.height_m >= airframe.altitude_m],
+        circles, xy, n, los=ctx.los, airframe=airframe, camera=scenario.camera,
+        flight_area=_flight_area(scenario.area, airframe.turn_radius_min_m, settings), settings=settings,
+        obstacles=[scenario.buildings[i] for i in tall_buildings(scenario.buildings, airframe.altitude_m)],
         previous_shared=prev,
     )
 
