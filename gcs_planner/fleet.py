@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from .mavlink.link import Link, MavMessage, mavlink2
-from .mavlink.mission_protocol import DownloadMachine, RetryPolicy, WireItem
+from .mavlink.mission_protocol import DownloadMachine, RetryPolicy, RttEstimator, WireItem
 from .mavlink.tlog import TlogWriter
 from .mavlink.vehicle import CommandMachine, VehicleState
 
@@ -56,8 +56,9 @@ class FleetEvent:
 class _TelemetrySetup:
     """Ask for telemetry: SET_MESSAGE_INTERVAL per message, else REQUEST_DATA_STREAM."""
 
-    def __init__(self, sysid: int, compid: int, own: int) -> None:
+    def __init__(self, sysid: int, compid: int, own: int, rtt: RttEstimator | None = None) -> None:
         self.sysid, self.compid, self.own = sysid, compid, own
+        self.rtt = rtt
         self.queue = list(_TELEMETRY)
         self.machine: CommandMachine | None = None
         self.done = False
@@ -76,6 +77,7 @@ class _TelemetrySetup:
                 target_system=self.sysid,
                 target_component=self.compid,
                 own_system=self.own,
+                rtt=self.rtt,
             )
             return home.start(now_s)  # fire and forget: HOME_POSITION also streams on ArduPilot
         msg_id, rate = self.queue.pop(0)
@@ -86,6 +88,7 @@ class _TelemetrySetup:
             target_component=self.compid,
             own_system=self.own,
             policy=RetryPolicy(timeout_s=1.0, retries=2),
+            rtt=self.rtt,
         )
         return self.machine.start(now_s)
 
@@ -134,6 +137,7 @@ class VehicleRecord:
     assigned_group: int | None = None
     circle: tuple[float, float, float, str] | None = None  # x_m, y_m, radius_m, direction
     last_event_log_s: float = -1e18
+    rtt: RttEstimator = field(default_factory=RttEstimator)  # its link's round trip, shared by all its machines
 
     @property
     def planned(self) -> bool:
@@ -156,6 +160,10 @@ class Fleet:
     download_on_discovery : bool
         Download the mission each aircraft already flies (a restarted daemon
         then uploads only what differs).
+    silence_warn_s, silence_repeat_s : float
+        A link on which no valid MAVLink frame arrived for ``silence_warn_s``
+        (since the first tick, or since its last frame) gets a WARNING line
+        naming it, repeated every ``silence_repeat_s`` while it stays silent.
     """
 
     def __init__(
@@ -166,8 +174,15 @@ class Fleet:
         heartbeat_timeout_s: float = 5.0,
         tlog: TlogWriter | None = None,
         download_on_discovery: bool = True,
+        silence_warn_s: float = 5.0,
+        silence_repeat_s: float = 30.0,
     ) -> None:
         self.links = list(links)
+        self.silence_warn_s = silence_warn_s
+        self.silence_repeat_s = silence_repeat_s
+        self.last_heard_s: list[float | None] = [None] * len(self.links)  # protocol clock of each link's last frame
+        self._silent_since: list[float] | None = None
+        self._silence_note_at: list[float] = [0.0] * len(self.links)
         self.own_sysid = own_sysid
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.tlog = tlog
@@ -175,7 +190,8 @@ class Fleet:
         self.vehicles: dict[int, VehicleRecord] = {}
         self.others: dict[int, str] = {}
         self._next_heartbeat = 0.0
-        self.link_errors: dict[int, str] = {}
+        self.link_errors: dict[int, str] = {}  # link index -> its latest socket error, while failing
+        self._failing: dict[tuple[int, str], str] = {}  # (link index, "send" | "receive") -> error text
 
     # ------------------------------------------------------------------ sending
 
@@ -185,9 +201,9 @@ class Fleet:
             try:
                 link.send(msg)
             except OSError as exc:  # a socket error on one link must not stop the others
-                self.link_errors[link_index] = str(exc)
-                _log.warning("link %d: send failed: %s", link_index, exc)
+                self._link_failed(link_index, "send", exc)
                 return
+            self._link_works(link_index, "send")
             if self.tlog is not None:
                 self.tlog.write(msg)
 
@@ -204,11 +220,15 @@ class Fleet:
                 try:
                     msg = link.recv(0.0)
                 except OSError as exc:
-                    self.link_errors[i] = str(exc)
-                    _log.warning("link %d: receive failed: %s", i, exc)
+                    self._link_failed(i, "receive", exc)
                     break
                 if msg is None:
                     break
+                self._link_works(i, "receive")
+                self.last_heard_s[i] = now_s
+                if self._silent_since is not None:
+                    self._silent_since[i] = now_s
+                    self._silence_note_at[i] = now_s + self.silence_warn_s
                 if self.tlog is not None:
                     self.tlog.write(msg)
                 events.extend(self._handle(i, msg, now_s))
@@ -260,11 +280,11 @@ class Fleet:
 
     def _setup(self, rec: VehicleRecord, now_s: float) -> None:
         rec.machines = [m for m in rec.machines if not m.done]
-        setup = _TelemetrySetup(rec.sysid, rec.telemetry.compid, self.own_sysid)
+        setup = _TelemetrySetup(rec.sysid, rec.telemetry.compid, self.own_sysid, rec.rtt)
         rec.machines.append(setup)
         self.send_to(rec, setup.start(now_s))
         if self.download_on_discovery and rec.job is None:
-            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.own_sysid)
+            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.own_sysid, rtt=rec.rtt)
             rec.machines.append(dl)
             self.send_to(rec, dl.start(now_s))
 
@@ -290,6 +310,7 @@ class Fleet:
             hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
             for i in range(len(self.links)):
                 self.send(i, [hb])
+        self._note_silence(now_s)
         for rec in self.vehicles.values():
             if not rec.lost and now_s - rec.telemetry.last_heartbeat_s > self.heartbeat_timeout_s:
                 rec.lost = True
@@ -300,6 +321,40 @@ class Fleet:
                     self.send_to(rec, m.on_tick(now_s))
             events.extend(self._reap(rec))
         return events
+
+    def _link_failed(self, link_index: int, what: str, exc: OSError) -> None:
+        """Log a link's socket error once per direction (again only when it changes), not on every pass."""
+        text = f"{what} failed: {exc}"
+        if self._failing.get((link_index, what)) != text:
+            _log.warning("link %s: %s", self.link_name(link_index), text)
+        self._failing[(link_index, what)] = text
+        self.link_errors[link_index] = text
+
+    def _link_works(self, link_index: int, what: str) -> None:
+        if self._failing.pop((link_index, what), None) is not None:
+            _log.info("link %s: %s works again", self.link_name(link_index), what)
+            if not any(i == link_index for i, _ in self._failing):
+                self.link_errors.pop(link_index, None)
+
+    def link_name(self, link_index: int) -> str:
+        """The link's connection string (``link 2`` for links without one)."""
+        return getattr(self.links[link_index], "connection", None) or f"{link_index}"
+
+    def _note_silence(self, now_s: float) -> None:
+        """A WARNING per link that has heard nothing for ``silence_warn_s``, then every ``silence_repeat_s``."""
+        if self._silent_since is None:  # the first tick starts every link's clock
+            self._silent_since = [now_s if t is None else t for t in self.last_heard_s]
+            self._silence_note_at = [t + self.silence_warn_s for t in self._silent_since]
+        for i, since in enumerate(self._silent_since):
+            if now_s < self._silence_note_at[i]:
+                continue
+            quiet_s = now_s - since
+            self._silence_note_at[i] = now_s + self.silence_repeat_s
+            if self.last_heard_s[i] is None:
+                _log.warning("link %s: no MAVLink heard for %.0f s (is the aircraft or radio on, the address and port right?)",
+                             self.link_name(i), quiet_s)
+            else:
+                _log.warning("link %s: no MAVLink heard for %.0f s (it had traffic before)", self.link_name(i), quiet_s)
 
     def close(self) -> None:
         for link in self.links:

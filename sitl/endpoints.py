@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 from gcs_planner.errors import LinkError, SitlError
+from gcs_planner.hostport import PORT_MAX, parse_host_port
 from gcs_planner.mavlink.link import PymavlinkLink
 
 from .sim import Simulation
@@ -31,12 +32,17 @@ Layout = Literal["per-vehicle", "shared"]
 def port_for(spec: str, index: int, layout: Layout) -> str:
     """The connection string of vehicle ``index`` for ``spec`` under ``layout``."""
     scheme, _, rest = spec.partition(":")
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit():
-        raise SitlError(f"{spec}: expected SCHEME:HOST:PORT")
-    p = int(port) + (10 * index if layout == "per-vehicle" else 0)
-    if p > 65535:
-        raise SitlError(f"{spec}: vehicle {index} would need port {p}")
+    host = rest.rpartition(":")[0]
+    try:
+        _, port = parse_host_port(
+            rest, spec=spec, form=f"{scheme}:HOST:PORT", default_host="",
+            allow_any_port=layout == "shared" and scheme in ("udpin", "tcpin"),  # one listening port: 0 picks a free one
+        )
+    except LinkError as exc:
+        raise SitlError(str(exc)) from None
+    p = port + (10 * index if layout == "per-vehicle" else 0)
+    if p > PORT_MAX:
+        raise SitlError(f"{spec}: vehicle {index} would need port {p}, above {PORT_MAX} (per-vehicle ports are PORT + 10 i)")
     return f"{scheme}:{host}:{p}"
 
 
@@ -46,6 +52,10 @@ def _normalise(spec: str, role: Literal["out", "listen"]) -> str:
     mapped = table[role].get(scheme)
     if mapped is None:
         raise SitlError(f"--{role} {spec}: unsupported scheme {scheme!r} (use {', '.join(sorted(table[role]))})")
+    try:  # say what is wrong with the port in the user's own words
+        parse_host_port(rest, spec=f"--{role} {spec}", form=f"{scheme}:HOST:PORT", default_host="", allow_any_port=role == "listen")
+    except LinkError as exc:
+        raise SitlError(str(exc)) from None
     return f"{mapped}:{rest}"
 
 

@@ -27,6 +27,7 @@ from gcs_planner.mavlink.mission_protocol import (
     MissionItemLike,
     MissionResult,
     RetryPolicy,
+    RttEstimator,
     UploadMachine,
     run,
     same_mission,
@@ -104,21 +105,27 @@ def upload_verified(
     attempts: int = 3,
     skip_home: bool = True,
     own_system: int = 255,
+    rtt: RttEstimator | None = None,
+    poll_s: float = 0.05,
 ) -> VerifiedUpload:
     """Upload ``items``, download, compare; repeat up to ``attempts`` rounds.
 
     A round counts as verified when the download equals the plan, even if the
     upload itself reported a failure (a lost final MISSION_ACK); a round whose
     upload succeeded but whose download differs (a partial write, as on
-    ArduPilot) uploads again.
+    ArduPilot) uploads again.  ``rtt``: the link's round-trip estimate
+    (adaptive policies), kept across calls when the caller passes one.
+    ``poll_s``: the longest wait on the link, wall seconds (keep it well
+    below the timeouts in wall time when ``clock`` runs faster than it).
     """
+    rtt = rtt if rtt is not None else RttEstimator()  # one round-trip estimate for every transfer, as the fleet keeps per vehicle
     t0 = clock()
     ups: list[MissionResult] = []
     downs: list[MissionResult] = []
     reason = "no attempt"
     for n in range(1, max(1, attempts) + 1):
-        up = run(UploadMachine(items, target_system=target_system, own_system=own_system, policy=policy), link, clock)
-        down = run(DownloadMachine(target_system=target_system, own_system=own_system, policy=policy), link, clock)
+        up = run(UploadMachine(items, target_system=target_system, own_system=own_system, policy=policy, rtt=rtt), link, clock, poll_s=poll_s)
+        down = run(DownloadMachine(target_system=target_system, own_system=own_system, policy=policy, rtt=rtt), link, clock, poll_s=poll_s)
         ups.append(up)
         downs.append(down)
         if down.ok and same_mission(items, down.items, skip_home=skip_home):

@@ -78,6 +78,7 @@ def test_relays_both_ways_in_order_without_faults():
     client.close()
 
 
+@pytest.mark.slow
 def test_loss_rate_and_the_same_seed_drop_the_same_datagrams():
     runs = []
     for _ in range(2):
@@ -93,6 +94,7 @@ def test_loss_rate_and_the_same_seed_drop_the_same_datagrams():
     assert runs[0] == sorted(runs[0])
 
 
+@pytest.mark.slow
 def test_duplicate_delay_and_reorder():
     target, client = _udp(), _udp()
     with FaultProxy(target=target.getsockname(), to_target=Faults(duplicate=1.0), rng=np.random.default_rng(1)) as proxy:
@@ -207,6 +209,7 @@ class _Bench:
         self.link.close()
 
 
+@pytest.mark.slow
 def test_upload_at_30_percent_loss_each_way_downloads_the_planned_mission(missions):
     sc, eight, five = missions
     with _Bench(sc, seed=30) as b:
@@ -220,6 +223,7 @@ def test_upload_at_30_percent_loss_each_way_downloads_the_planned_mission(missio
         assert st["to_target"].dropped > 0 and st["to_client"].dropped > 0
 
 
+@pytest.mark.slow
 def test_full_loss_fails_cleanly_and_a_cut_mid_upload_keeps_the_previous_mission(missions):
     sc, eight, five = missions
     with _Bench(sc, seed=100) as b:
@@ -259,3 +263,51 @@ def test_full_loss_fails_cleanly_and_a_cut_mid_upload_keeps_the_previous_mission
         b.loss(0.0)
         again = upload_verified(b.link, eight, target_system=1, clock=b.clock, policy=short)
         assert again.ok and len(b.sim.autopilots[0].items) == len(eight) - 1
+
+
+# --------------------------------------------------------------------------- the default, adaptive policy (issue 12)
+
+
+@pytest.mark.slow
+def test_default_policy_uploads_at_30_percent_loss_each_way(missions):
+    """The default policy (adaptive timeout) alone, no tuning: both missions verified through 30 % loss each way."""
+    from gcs_planner.mavlink.mission_protocol import RttEstimator
+
+    sc, eight, five = missions
+    rtt = RttEstimator()  # one per link, as the fleet keeps one per aircraft
+    with _Bench(sc, seed=31) as b:
+        b.loss(0.3)
+        for items in (eight, five):
+            r = upload_verified(b.link, items, target_system=1, clock=b.clock, policy=RetryPolicy(), attempts=3, rtt=rtt,
+                                poll_s=0.002)
+            assert r.ok, r.reason
+        assert rtt.samples > 5 and rtt.rto_s() < 1.0  # it learnt the loopback's round trip
+        assert b.proxy.stats["to_target"].dropped > 0 and b.proxy.stats["to_client"].dropped > 0
+
+
+@pytest.mark.slow
+def test_default_policy_on_a_1_s_round_trip_makes_no_spurious_resends(missions):
+    """500 ms each way (simulated: the proxy waits 50 ms of wall time with the SITL at x10): the adaptive
+    timeout must not fall below the round trip, so no resend storm, and it is no slower than the guide's fixed one."""
+    from gcs_planner.mavlink.mission_protocol import RttEstimator
+
+    sc, eight, five = missions
+    results = {}
+    for name, policy in (("adaptive", RetryPolicy()), ("guide", RetryPolicy(timeout_s=1.5, retries=5, adaptive=False))):
+        rtt = RttEstimator()
+        with _Bench(sc, seed=7) as b:
+            slow = Faults(delay_s=0.05)
+            b.proxy.set_faults(to_target=slow, to_client=slow)
+            rs = [upload_verified(b.link, items, target_system=1, clock=b.clock, policy=policy, rtt=rtt, poll_s=0.002)
+                  for items in (five, eight)]
+        assert all(r.ok for r in rs), [r.reason for r in rs]
+        results[name] = rs
+        if name == "adaptive":
+            assert rtt.srtt_s == pytest.approx(1.0, abs=0.25)  # it measured the 1 s round trip
+            assert 1.0 < rtt.rto_s() <= 1.5
+    resends = {k: sum(u.resends for r in rs for u in (*r.uploads, *r.downloads)) for k, rs in results.items()}
+    assert resends["adaptive"] <= 1, resends  # no spurious resends (the guide's 1.5 s makes none either)
+    assert all(r.attempts == 1 for r in results["adaptive"])
+    t_adaptive = sum(r.duration_s for r in results["adaptive"])
+    t_guide = sum(r.duration_s for r in results["guide"])
+    assert t_adaptive <= t_guide + 1.0, (t_adaptive, t_guide)

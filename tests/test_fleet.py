@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from gcs_planner.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
@@ -67,3 +69,111 @@ def test_ground_stations_and_cameras_are_not_vehicles_and_silence_means_lost() -
     assert "recovered" in [e.kind for e in fleet.poll(3.0)]
     # our own heartbeat goes out on every link
     assert any(m.get_type() == "HEARTBEAT" and m.type == M.MAV_TYPE_GCS for m in _drain(veh))
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) -> None:
+    """Lock-step on the daemon's protocol clock (a fake one) over a real UDP socket."""
+    import logging
+    import socket
+    import time
+    from pathlib import Path
+
+    from gcs_planner.config import load_scenario
+    from gcs_planner.daemon import Daemon
+    from gcs_planner.mavlink.link import PymavlinkLink
+    from gcs_planner.tracks.feed import TrackIngest
+    from gcs_planner.tracks.table import TrackTable
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "paper.yaml")
+    def free_port() -> int:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+
+    quiet = PymavlinkLink(f"udpin:127.0.0.1:{free_port()}")
+    heard = PymavlinkLink(f"udpin:127.0.0.1:{free_port()}")
+    name = quiet.connection
+    t = [100.0]
+    daemon = Daemon(scenario, Fleet([quiet, heard]), None, TrackIngest(scenario.origin, TrackTable()),
+                    clock=lambda: t[0], protocol_clock=lambda: t[0])
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    caplog.set_level(logging.WARNING, logger="gcs_planner.fleet")
+
+    def notes() -> list[str]:
+        return [r.getMessage() for r in caplog.records if "no MAVLink heard" in r.getMessage()]
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as radio:
+        try:
+            ticks = [1000]  # the clock in 0.1 s ticks, exact
+
+            def step_to(t_end: float, *, send_to_heard: bool, send_to_quiet: bool = False) -> None:
+                while ticks[0] / 10 < t_end - 1e-9:
+                    t[0] = ticks[0] / 10
+                    for link, send in ((heard, send_to_heard), (quiet, send_to_quiet)):
+                        if send:
+                            radio.sendto(_hb(mav), link.address)
+                    if send_to_heard or send_to_quiet:
+                        time.sleep(0.002)  # loopback delivery
+                    daemon.step()
+                    ticks[0] += 1
+
+            step_to(104.9, send_to_heard=True)
+            assert notes() == []
+            step_to(105.05, send_to_heard=True)
+            assert notes() == [f"link {name}: no MAVLink heard for 5 s (is the aircraft or radio on, the address and port right?)"]
+            step_to(134.9, send_to_heard=True)
+            assert len(notes()) == 1
+            step_to(135.05, send_to_heard=True)
+            assert len(notes()) == 2 and notes()[1].startswith(f"link {name}: no MAVLink heard for 35 s")
+            assert all(heard.connection not in n for n in notes())
+            step_to(136.0, send_to_heard=True, send_to_quiet=True)  # heard at last: no more notes
+            assert daemon.fleet.last_heard_s[0] is not None
+            step_to(145.0, send_to_heard=True, send_to_quiet=True)
+            assert len(notes()) == 2
+            # both go silent after having had traffic: a link-level note too, from each one's last frame
+            step_to(150.05, send_to_heard=False)
+            assert notes()[2:] == [f"link {name}: no MAVLink heard for 5 s (it had traffic before)",
+                                   f"link {heard.connection}: no MAVLink heard for 5 s (it had traffic before)"]
+        finally:
+            daemon.fleet.close()
+
+
+class _FailingLink(MemoryLink):
+    """A memory link whose socket calls fail while ``failing`` is set (a dead radio, an ICMP refusal)."""
+
+    failing = False
+
+    def recv(self, timeout_s: float = 0.0):  # type: ignore[override]
+        if self.failing:
+            raise ConnectionRefusedError(111, "Connection refused")
+        return super().recv(timeout_s)
+
+    def send(self, msg) -> None:  # type: ignore[override]
+        if self.failing:
+            raise ConnectionRefusedError(111, "Connection refused")
+        super().send(msg)
+
+
+def test_a_failing_link_is_reported_once_not_on_every_pass_and_its_recovery_noted(caplog) -> None:
+    gcs, veh = MemoryLink.pair(b_system=1)
+    bad = _FailingLink.__new__(_FailingLink)
+    bad.__dict__.update(gcs.__dict__)
+    bad.failing = True
+    fleet = Fleet([bad], download_on_discovery=False)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    with caplog.at_level("INFO", logger="gcs_planner.fleet"):
+        for step in range(200):
+            fleet.poll(0.01 * step)
+            fleet.tick(0.01 * step)
+        warnings = [r for r in caplog.records if r.levelname == "WARNING" and "failed" in r.getMessage()]
+        assert [r.getMessage() for r in warnings] == [
+            "link 0: receive failed: [Errno 111] Connection refused",
+            "link 0: send failed: [Errno 111] Connection refused",
+        ]
+        bad.failing = False
+        veh.write(_hb(mav))
+        assert [e.kind for e in fleet.poll(2.5)] == ["discovered"]
+    assert any(r.getMessage() == "link 0: receive works again" for r in caplog.records)
+    assert fleet.link_errors == {}  # sending worked again too (the telemetry set-up)

@@ -155,3 +155,213 @@ def test_udp_partial_frame_from_one_sender_cannot_swallow_the_next_datagram() ->
         assert server.stats.bad_frames >= 1
     finally:
         server.close()
+
+
+# --------------------------------------------------------------------------- connection strings (issue 12)
+
+
+@pytest.mark.parametrize(
+    ("conn", "expected"),
+    [
+        ("udp:127.0.0.1:70000", "udp:127.0.0.1:70000: port 70000 is out of range 1-65535"),
+        ("udpout:127.0.0.1:0", "udpout:127.0.0.1:0: port 0 is out of range 1-65535"),
+        ("tcp:127.0.0.1:-1", "tcp:127.0.0.1:-1: port -1 is out of range 1-65535"),
+        ("udpin:127.0.0.1:14x50", "udpin:127.0.0.1:14x50: port '14x50' is not a whole number"),
+        ("udpout:127.0.0.1:", "udpout:127.0.0.1:: no port after the last ':'"),
+        ("tcpin:localhost", "tcpin:localhost: expected tcpin:HOST:PORT"),
+        ("/dev/ttyUSB0,fast", "/dev/ttyUSB0,fast: baud rate 'fast' is not a positive whole number"),
+    ],
+)
+def test_bad_connection_strings_say_what_is_wrong(conn: str, expected: str) -> None:
+    with pytest.raises(LinkError) as info:
+        PymavlinkLink(conn)
+    assert str(info.value).startswith(expected)
+
+
+def test_the_track_feed_and_the_sitl_share_the_port_messages() -> None:
+    from gcs_planner.errors import SitlError
+    from gcs_planner.tracks.feed import open_track_source
+    from sitl.endpoints import port_for
+    from sitl.endpoints import _normalise as normalise
+
+    with pytest.raises(LinkError, match=r"^--tracks udpin:127\.0\.0\.1:70000: port 70000 is out of range 1-65535$"):
+        open_track_source("udpin:127.0.0.1:70000")
+    with pytest.raises(LinkError, match=r"^--tracks tcp:127\.0\.0\.1:0: port 0 is out of range"):
+        open_track_source("tcp:127.0.0.1:0")
+    with pytest.raises(SitlError, match=r"^--out udp:127\.0\.0\.1:99999: port 99999 is out of range 1-65535$"):
+        normalise("udp:127.0.0.1:99999", "out")
+    with pytest.raises(SitlError, match=r"^--listen tcpin:0\.0\.0\.0:port: port 'port' is not a whole number"):
+        normalise("tcpin:0.0.0.0:port", "listen")
+    with pytest.raises(SitlError, match=r"vehicle 1 would need port 65540, above 65535"):
+        port_for("udpout:127.0.0.1:65530", 1, "per-vehicle")
+    assert port_for("udpout:127.0.0.1:14550", 2, "per-vehicle") == "udpout:127.0.0.1:14570"
+    assert normalise("udp:127.0.0.1:14550", "out") == "udpout:127.0.0.1:14550"
+
+
+def test_cli_names_the_option_and_exits_2_without_a_traceback(capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_planner.cli import main
+
+    for conn, why in [
+        ("udp:127.0.0.1:70000", "--connect udp:127.0.0.1:70000: port 70000 is out of range 1-65535"),
+        ("/dev/ttyGCSPLANNER_NONE,57600", "--connect /dev/ttyGCSPLANNER_NONE,57600: serial device /dev/ttyGCSPLANNER_NONE does not exist"),
+    ]:
+        assert main(["--connect", conn, "--config", "configs/paper.yaml"]) == 2
+        out, err = capsys.readouterr()
+        assert out == ""
+        assert err.startswith(why) and err.count("\n") == 1, err
+        assert "Traceback" not in err
+
+
+def test_an_unopenable_serial_device_is_a_link_error(tmp_path) -> None:
+    not_a_tty = tmp_path / "radio"
+    not_a_tty.write_text("")
+    with pytest.raises(LinkError, match=r"cannot open serial device .*radio"):
+        PymavlinkLink(f"{not_a_tty},57600")
+
+
+@pytest.mark.integration
+def test_serial_link_over_a_pseudo_terminal_passes_frames_both_ways() -> None:
+    """A pty stands in for a telemetry radio: the project's Link opens the
+    slave end through pymavlink's serial link (pyserial), a vehicle codec
+    speaks on the master end."""
+    import os
+
+    pytest.importorskip("serial")  # a declared dependency: its absence fails test_pyserial_is_a_dependency
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+    link = PymavlinkLink(f"{name},57600", source_system=255, source_component=190)
+    vehicle = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        link.send(_hb())
+        buf = b""
+        got = []
+        end = time.monotonic() + 3.0
+        while not got and time.monotonic() < end:
+            import select as _select
+
+            if _select.select([master], [], [], 0.1)[0]:
+                buf += os.read(master, 1024)
+                got = [msg for msg in (vehicle.parse_buffer(buf) or []) if msg.get_type() == "HEARTBEAT"]
+        assert got and got[0].get_srcSystem() == 255 and got[0].get_srcComponent() == 190
+        os.write(master, _ping(42).pack(vehicle))
+        msg = link.recv(3.0)
+        assert msg is not None and msg.get_type() == "MISSION_REQUEST_INT" and msg.seq == 42 and msg.get_srcSystem() == 1
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_pyserial_is_a_dependency() -> None:
+    import tomllib
+    from pathlib import Path
+
+    deps = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["dependencies"]
+    assert any(d.lower().startswith("pyserial") for d in deps)
+    import serial  # noqa: F401 - installed with the project
+
+
+# --------------------------------------------------------------------------- TCP outages (issue 12)
+
+
+class _TcpPeer:
+    """A loopback TCP server: ``mode`` ``close`` accepts and closes at once, ``serve`` keeps the client and talks MAVLink."""
+
+    def __init__(self) -> None:
+        import socket as _socket
+        import threading
+
+        self.sock = _socket.socket(_socket.AF_INET, _socket.SOCK_STREAM)
+        self.sock.setsockopt(_socket.SOL_SOCKET, _socket.SO_REUSEADDR, 1)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.mode = "close"
+        self.accepts: list[float] = []
+        self.received = b""
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import socket as _socket
+
+        codec = m.MAVLink(None, srcSystem=1, srcComponent=1)
+        while not self._stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except (TimeoutError, _socket.timeout):
+                continue
+            except OSError:
+                return
+            self.accepts.append(time.monotonic())
+            if self.mode == "close":
+                conn.close()
+                continue
+            conn.settimeout(0.05)
+            with conn:
+                while not self._stop.is_set():
+                    try:
+                        conn.sendall(_ping(7).pack(codec))
+                        data = conn.recv(4096)
+                        if not data:
+                            break
+                        self.received += data
+                    except (TimeoutError, _socket.timeout):
+                        continue
+                    except OSError:
+                        break
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_a_closed_tcp_link_is_reported_once_and_reconnected_with_backoff(capfd, caplog) -> None:
+    import logging
+
+    peer = _TcpPeer()
+    caplog.set_level(logging.DEBUG, logger="gcs_planner.mavlink.link")
+    link = PymavlinkLink(f"tcp:127.0.0.1:{peer.port}")
+    try:
+        end = time.monotonic() + 4.2
+        while time.monotonic() < end:  # the daemon's loop: recv(0) and a heartbeat now and then
+            assert link.recv(0.0) is None
+            link.send(_hb())
+            time.sleep(0.005)
+        warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+        assert len(warnings) == 1, [r.getMessage() for r in warnings]
+        import re
+
+        assert re.match(  # closed, or reset when our heartbeat hit the closed socket first
+            rf"link tcp:127\.0\.0\.1:{peer.port}: TCP connection (closed by the peer|failed: Connection reset by peer); "
+            r"reconnecting \(after 0\.5 s, doubling to 10 s\)$",
+            warnings[0].getMessage(),
+        ), warnings[0].getMessage()
+        gaps = [b - a for a, b in zip(peer.accepts, peer.accepts[1:])]
+        assert 3 <= len(peer.accepts) <= 5, gaps  # at 0, 0.5, 1.5, 3.5 s: not a reconnect storm
+        assert all(g2 > 1.6 * g1 for g1, g2 in zip(gaps, gaps[1:])), gaps  # doubling
+        assert gaps[0] == pytest.approx(0.5, abs=0.2)
+        peer.mode = "serve"  # the peer comes back
+        got = None
+        end = time.monotonic() + 12.0
+        while got is None and time.monotonic() < end:
+            got = link.recv(0.05)
+            link.send(_ping(3))
+        assert got is not None and got.seq == 7
+        end = time.monotonic() + 2.0
+        while b"" == peer.received and time.monotonic() < end:
+            link.send(_ping(3))
+            time.sleep(0.05)
+        assert peer.received  # and our frames reach it again
+        assert any("reconnected after" in r.getMessage() for r in caplog.records)
+        assert len([r for r in caplog.records if r.levelno >= logging.WARNING]) == 1
+    finally:
+        link.close()
+        peer.stop()
+    out, _err = capfd.readouterr()
+    assert out == ""  # pymavlink's "EOF on TCP socket" prints never happen

@@ -273,3 +273,137 @@ def test_download_timeout_gives_a_clear_failure() -> None:
     resent = [dl.on_tick(0.51 * k) for k in range(1, 5)]
     assert [len(r) for r in resent] == [1, 1, 0, 0]
     assert dl.done and dl.result.reason == "timeout" and not dl.result.ok
+
+
+# --------------------------------------------------------------------------- adaptive timeout (issue 12)
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from gcs_planner.mavlink.mission_protocol import RttEstimator  # noqa: E402
+
+
+def test_rtt_estimator_follows_rfc_6298() -> None:
+    rtt = RttEstimator()
+    assert rtt.rto_s() == 1.5  # no sample yet: the guide's timeout
+    rtt.sample(0.4)
+    assert (rtt.srtt_s, rtt.rttvar_s) == (0.4, 0.2)
+    assert rtt.rto_s() == pytest.approx(1.2)  # 0.4 + 4 * 0.2
+    rtt.sample(0.2)
+    assert rtt.rttvar_s == pytest.approx(0.75 * 0.2 + 0.25 * 0.2)
+    assert rtt.srtt_s == pytest.approx(0.875 * 0.4 + 0.125 * 0.2)
+    for _ in range(60):
+        rtt.sample(0.02)
+    assert rtt.rto_s() == 0.2  # the floor
+    rtt.on_timeout()
+    assert rtt.rto_s() == pytest.approx(0.4)  # the floored RTO doubled
+    for _ in range(5):
+        rtt.on_timeout()
+    assert rtt.rto_s() == 1.5  # capped
+    rtt.ambiguous(0.01)  # an answer right after the last copy: the earlier ones were lost
+    assert rtt.backoff == 0 and rtt.rto_s() == 0.2
+    rtt.on_timeout()
+    rtt.on_timeout()
+    rtt.ambiguous(0.9)  # an answer long after the last copy: the round trip may have grown, keep backing off
+    assert rtt.backoff == 2
+    rtt.sample(0.03)
+    assert rtt.backoff == 0
+
+
+def test_rtt_estimator_keeps_backing_off_when_every_answer_is_ambiguous() -> None:
+    """A round trip that grew beyond the RTO (Karn's problem) still gets measured."""
+    rtt = RttEstimator()
+    for _ in range(20):
+        rtt.sample(0.02)
+    for _ in range(20):  # every exchange resent once, answered at once after the resend
+        rtt.on_timeout()
+        rtt.ambiguous(0.0)
+    assert rtt.backoff > 0 and rtt.rto_s() > 0.2
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.tuples(st.just("sample"), st.one_of(st.floats(min_value=0, max_value=100), st.sampled_from([float("nan"), float("inf"), -1.0]))),
+                          st.tuples(st.just("timeout"), st.just(0.0)),
+                          st.tuples(st.just("ambiguous"), st.floats(min_value=0, max_value=100))), max_size=60))
+def test_rto_always_within_the_floor_and_the_cap(events) -> None:
+    rtt = RttEstimator()
+    for kind, value in events:
+        if kind == "sample":
+            rtt.sample(value)
+        elif kind == "timeout":
+            rtt.on_timeout()
+        else:
+            rtt.ambiguous(value)
+        assert 0.2 <= rtt.rto_s() <= 1.5
+        assert 0.2 <= rtt.rto_s(min_s=0.2, max_s=1.5) <= 1.5
+
+
+
+def _drive_upload(n_items: int, *, rtt_s: float, rtt: RttEstimator, policy: RetryPolicy = RetryPolicy()) -> UploadMachine:
+    """Answer every message after ``rtt_s`` (perfect link): a scripted vehicle on a fake clock."""
+    v = _Vehicle()
+    up = UploadMachine(_items(n_items), target_system=VEHICLE, policy=policy, rtt=rtt)
+    t = 0.0
+    inflight: list[tuple[float, M.MAVLink_message]] = []
+    expected = 0
+
+    def vehicle_reply(out: list[M.MAVLink_message], now: float) -> None:
+        nonlocal expected
+        for m in out:
+            if m.get_type() == "MISSION_COUNT":
+                inflight.append((now + rtt_s, v.request(0)))
+            elif m.get_type() == "MISSION_ITEM_INT":
+                if m.seq == expected:
+                    expected += 1
+                    inflight.append((now + rtt_s, v.request(expected) if expected < n_items else v.ack(M.MAV_MISSION_ACCEPTED)))
+                # duplicates of items already received are ignored, as ArduPilot does
+
+    vehicle_reply(up.start(t), t)
+    while not up.done and t < 120.0:
+        t = round(t + 0.01, 6)
+        for due, msg in [x for x in inflight if x[0] <= t]:
+            inflight.remove((due, msg))
+            vehicle_reply(up.on_message(msg, t), t)
+        vehicle_reply(up.on_tick(t), t)
+    return up
+
+
+def test_adaptive_upload_on_a_fast_link_learns_the_round_trip_without_resends() -> None:
+    rtt = RttEstimator()
+    up = _drive_upload(10, rtt_s=0.05, rtt=rtt)
+    assert up.result.ok and up.result.resends == 0
+    assert rtt.samples == 11 and rtt.srtt_s == pytest.approx(0.05, abs=0.011) and rtt.rto_s() == 0.2
+
+
+def test_adaptive_upload_on_a_1_s_round_trip_makes_no_spurious_resends() -> None:
+    rtt = RttEstimator()
+    up = _drive_upload(10, rtt_s=1.0, rtt=rtt)
+    assert up.result.ok and up.result.resends == 0
+    assert 1.0 < rtt.rto_s() <= 1.5
+
+
+def test_adaptive_timeout_resends_sooner_and_keeps_the_guides_patience() -> None:
+    rtt = RttEstimator()
+    for _ in range(20):
+        rtt.sample(0.03)
+    up = UploadMachine(_items(2), target_system=VEHICLE, rtt=rtt)  # the default policy: adaptive, 1.5 s x 5
+    up.start(0.0)
+    assert up.next_deadline_s == pytest.approx(0.2)  # not the guide's 1.5 s
+    t = 0.0
+    sends = []
+    while not up.done:
+        t = round(t + 0.01, 6)
+        if up.on_tick(t):
+            sends.append(t)
+    assert up.result.reason == "timeout"
+    assert t == pytest.approx(9.0, abs=0.02)  # (5 + 1) x 1.5 s of silence, as with the fixed policy
+    assert sends[0] == pytest.approx(0.2, abs=0.011) and len(sends) >= 6
+
+
+def test_fixed_policy_keeps_the_guides_timing() -> None:
+    up = UploadMachine(_items(2), target_system=VEHICLE, policy=RetryPolicy(timeout_s=1.5, retries=5, adaptive=False))
+    up.start(0.0)
+    rtt_before = up.rtt.samples
+    assert up.next_deadline_s == 1.5
+    resent = [t for t in (1.5 * k + 0.001 for k in range(1, 8)) if up.on_tick(t)]
+    assert len(resent) == 5 and up.done and up.result.reason == "timeout" and up.rtt.samples == rtt_before

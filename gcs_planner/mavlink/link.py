@@ -45,10 +45,12 @@ __all__ = [
 import errno
 import logging
 import os
+import select
 import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
@@ -58,6 +60,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from ..errors import LinkError  # noqa: E402
+from ..hostport import parse_host_port  # noqa: E402
 from .signing import LinkSigning, SignatureVerifier, SigningPolicy  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
@@ -137,11 +140,264 @@ class _TcpServer(mavutil.mavtcpin):
         return data
 
 
+_RECONNECT_FIRST_S = 0.5
+_RECONNECT_MAX_S = 10.0
+_CONNECT_TIMEOUT_S = 5.0
+
+
+class _Reconnect:
+    """When to try a dead stream link again, and what to say about it.
+
+    An outage is reported once (a WARNING line); attempts follow after
+    ``first_s``, doubling to ``max_s`` (as MAVProxy retries a link).  The
+    outage ends, with an INFO line, when the new connection delivers data: a
+    peer that accepts and closes again at once stays one outage, with the
+    attempts backing off.
+    """
+
+    def __init__(self, name: str, clock: Callable[[], float], *, first_s: float = _RECONNECT_FIRST_S, max_s: float = _RECONNECT_MAX_S) -> None:
+        self.name = name
+        self.clock = clock
+        self.first_s = first_s
+        self.max_s = max_s
+        self.wait_s = first_s
+        self.next_try_s = 0.0
+        self.down_since_s: float | None = None
+        self.attempts = 0
+        self.outages = 0
+
+    def lost(self, why: str) -> None:
+        now = self.clock()
+        if self.down_since_s is None:
+            self.down_since_s = now
+            self.outages += 1
+            _log.warning(
+                "link %s: %s; reconnecting (after %.1f s, doubling to %.0f s)", self.name, why, self.first_s, self.max_s
+            )
+        else:
+            _log.debug("link %s: %s", self.name, why)
+        self.failed()
+
+    def failed(self) -> None:
+        self.next_try_s = self.clock() + self.wait_s
+        self.wait_s = min(self.max_s, 2.0 * self.wait_s)
+
+    def due(self) -> bool:
+        return self.clock() >= self.next_try_s
+
+    def attempt(self) -> None:
+        self.attempts += 1
+
+    def traffic(self) -> None:
+        """Data arrived: an outage in progress is over."""
+        if self.down_since_s is not None:
+            _log.info("link %s: reconnected after %.1f s", self.name, self.clock() - self.down_since_s)
+            self.down_since_s = None
+            self.wait_s = self.first_s
+
+
+class _TcpClient(mavutil.mavtcp):
+    """pymavlink's ``tcp:`` that never prints, reconnecting with backoff.
+
+    pymavlink's own client prints ``EOF on TCP socket`` on stdout at every
+    read of a closed connection and never reconnects (without
+    ``autoreconnect``, whose connect blocks and sleeps).  This one reports a
+    closed or reset connection once (:class:`_Reconnect`), reconnects without
+    blocking (non-blocking connect, polled at every ``recv`` and ``write``)
+    and drops what is sent while it is down, as a radio out of range does.
+    The first connection is made at once: a refusal then is the user's error.
+    """
+
+    def __init__(self, device: str, *, name: str, source_system: int, source_component: int, clock: Callable[[], float]) -> None:
+        self.reconnect_state = _Reconnect(name, clock)
+        self._connecting: tuple[socket.socket, float] | None = None
+        self.dropped_while_down = 0
+        super().__init__(device, source_system=source_system, source_component=source_component, retries=1)
+
+    def do_connect(self) -> None:  # the first connection (pymavlink calls it from __init__)
+        self.port = socket.create_connection(self.destination_addr, timeout=_CONNECT_TIMEOUT_S)
+        self._ready(self.port)
+
+    def _ready(self, sock: socket.socket) -> None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.SOL_TCP, socket.TCP_NODELAY, 1)
+        self.port = sock
+        self.fd = sock.fileno()
+        if hasattr(self, "mav"):  # a partial frame of the old connection is not continued by the new one
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+
+    def _lost(self, why: str) -> None:
+        if self.port is not None:
+            self.port.close()
+        self.port = None
+        self.fd = None
+        self.reconnect_state.lost(why)
+
+    def _poll_connect(self) -> None:
+        """Advance a reconnection without blocking."""
+        rs = self.reconnect_state
+        if self._connecting is None:
+            if not rs.due():
+                return
+            rs.attempt()
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setblocking(False)
+            try:
+                err = sock.connect_ex(self.destination_addr)
+            except OSError as exc:  # a name that no longer resolves
+                sock.close()
+                _log.debug("link %s: reconnect: %s", rs.name, exc)
+                rs.failed()
+                return
+            if err not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK, errno.EALREADY):
+                sock.close()
+                _log.debug("link %s: reconnect: %s", rs.name, os.strerror(err))
+                rs.failed()
+                return
+            self._connecting = (sock, rs.clock())
+        sock, started = self._connecting
+        _, writable, _ = select.select([], [sock], [], 0)
+        if not writable:
+            if rs.clock() - started > _CONNECT_TIMEOUT_S:
+                self._connecting = None
+                sock.close()
+                _log.debug("link %s: reconnect timed out", rs.name)
+                rs.failed()
+            return
+        self._connecting = None
+        err = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if err:
+            sock.close()
+            _log.debug("link %s: reconnect: %s", rs.name, os.strerror(err))
+            rs.failed()
+            return
+        _log.debug("link %s: TCP connected again", rs.name)
+        self._ready(sock)
+
+    def recv(self, n: int | None = None) -> bytes:  # noqa: D401 - pymavlink signature
+        if self.port is None:
+            self._poll_connect()
+            if self.port is None:
+                return b""
+        try:
+            data = self.port.recv(n or self.mav.bytes_needed())
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError as exc:
+            self._lost(f"TCP connection failed: {exc.strerror or exc}")
+            return b""
+        if not data:
+            self._lost("TCP connection closed by the peer")
+            return b""
+        self.reconnect_state.traffic()
+        return data
+
+    def write(self, buf: bytes) -> None:
+        if self.port is None:
+            self._poll_connect()
+            if self.port is None:
+                self.dropped_while_down += 1
+                return
+        try:
+            self.port.send(buf)
+        except (BlockingIOError, InterruptedError):
+            self.dropped_while_down += 1
+        except OSError as exc:
+            self._lost(f"TCP connection failed: {exc.strerror or exc}")
+
+    def close(self) -> None:
+        if self._connecting is not None:
+            self._connecting[0].close()
+            self._connecting = None
+        if self.port is not None:
+            self.port.close()
+            self.port = None
+
+
+def _open_serial(connection: str, *, source_system: int, source_component: int, clock: Callable[[], float]) -> mavutil.mavfile:
+    """A serial device ``DEVICE[,BAUD]`` (57600 baud when not given), as pymavlink opens it."""
+    device, _, baud_text = connection.partition(",")
+    baud_text = baud_text.strip()
+    if baud_text and not baud_text.isdigit() or (baud_text and int(baud_text) <= 0):
+        raise LinkError(f"{connection}: baud rate {baud_text!r} is not a positive whole number (expected DEVICE,BAUD, e.g. /dev/ttyUSB0,57600)")
+    baud = int(baud_text) if baud_text else 57600
+    try:
+        import serial  # noqa: F401, PLC0415 - pyserial: pymavlink imports it only for serial links
+    except ImportError as exc:
+        raise LinkError(f"{connection}: serial links need pyserial (pip install pyserial)") from exc
+    if not device.upper().startswith("COM") and not os.path.exists(device):
+        raise LinkError(f"{connection}: serial device {device} does not exist (is the radio plugged in?)")
+    try:
+        return _Serial(device, baud=baud, name=connection, source_system=source_system, source_component=source_component, clock=clock)
+    except (OSError, ValueError) as exc:  # serial.SerialException is an OSError
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise LinkError(f"{connection}: cannot open serial device {device}: {why}") from exc
+
+
+class _Serial(mavutil.mavserial):
+    """pymavlink's serial link that never prints: a device that fails (a USB
+    radio unplugged) is reported once and reopened with backoff (:class:`_Reconnect`)."""
+
+    def __init__(self, device: str, *, baud: int, name: str, source_system: int, source_component: int, clock: Callable[[], float]) -> None:
+        self.reconnect_state = _Reconnect(name, clock)
+        super().__init__(device, baud=baud, source_system=source_system, source_component=source_component)
+
+    def _dead(self, why: str) -> None:
+        self.portdead = True
+        self.reconnect_state.lost(f"serial device failed: {why}")
+
+    def _reopen(self) -> None:
+        import serial  # noqa: PLC0415
+
+        rs = self.reconnect_state
+        if not rs.due():
+            return
+        rs.attempt()
+        try:
+            port = serial.Serial(self.device, self.baud, timeout=0, dsrdtr=False, rtscts=False, xonxoff=False)
+        except (OSError, ValueError) as exc:
+            _log.debug("link %s: reopen: %s", rs.name, exc)
+            rs.failed()
+            return
+        try:
+            self.port.close()
+        except Exception:  # noqa: BLE001 - the old handle of a vanished device
+            pass
+        self.port = port
+        self.fd = port.fileno()
+        self.portdead = False
+
+    def recv(self, n: int | None = None) -> bytes:  # noqa: D401 - pymavlink signature
+        if self.portdead:
+            self._reopen()
+            if self.portdead:
+                return b""
+        try:
+            data = super().recv(n)
+        except Exception as exc:  # noqa: BLE001 - pyserial raises several types for an unplugged device
+            self._dead(str(exc))
+            return b""
+        if data:
+            self.reconnect_state.traffic()
+        return data
+
+    def write(self, buf: bytes) -> int:
+        if self.portdead:
+            return -1
+        try:
+            return self.port.write(bytes(buf))
+        except Exception as exc:  # noqa: BLE001
+            self._dead(str(exc))
+            return -1
+
+
 def _split_hostport(rest: str, scheme: str) -> tuple[str, int]:
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not (0 <= int(port) <= 65535):
-        raise LinkError(f"{scheme}:{rest}: expected {scheme}:HOST:PORT")
-    return host or "0.0.0.0", int(port)
+    return parse_host_port(
+        rest, spec=f"{scheme}:{rest}", form=f"{scheme}:HOST:PORT", default_host="0.0.0.0",
+        allow_any_port=scheme in ("udp", "udpin", "tcpin"),  # listening sockets: port 0 picks a free one
+    )
 
 
 class PymavlinkLink:
@@ -158,12 +414,24 @@ class PymavlinkLink:
         Identity stamped on every message ``send`` encodes.
     signing : SigningPolicy, optional
         Sign what ``send`` encodes and screen what arrives (module docstring).
+    clock : callable returning seconds
+        Times the reconnection backoff of ``tcp:`` and serial links.
 
     Raises
     ------
     LinkError
-        The connection string is malformed, or the socket or device cannot be
-        opened (the OS error is chained).
+        The connection string is malformed (the message says what is wrong,
+        e.g. a port out of range), or the socket or device cannot be opened
+        (the OS error is chained).
+
+    Notes
+    -----
+    Nothing here prints (pymavlink's own TCP and serial links do, on stdout).
+    A ``tcp:`` connection that the peer closes or resets, and a serial device
+    that fails, are reported once as a WARNING log line and reconnected
+    without blocking, after 0.5 s and then doubling to 10 s between attempts
+    (as MAVProxy retries a link); what is sent meanwhile is dropped.  An INFO
+    line says when data flows again.
     """
 
     def __init__(
@@ -173,6 +441,7 @@ class PymavlinkLink:
         source_system: int = 255,
         source_component: int = 190,
         signing: SigningPolicy | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.connection = connection
         self.stats = LinkStats()
@@ -182,7 +451,12 @@ class PymavlinkLink:
             if scheme == "tcpin":
                 _split_hostport(rest, scheme)
                 self._conn = _TcpServer(rest, source_system=source_system, source_component=source_component)
-            elif scheme in ("udp", "udpin", "udpout", "tcp"):
+            elif scheme == "tcp":
+                _split_hostport(rest, scheme)
+                self._conn = _TcpClient(
+                    rest, name=connection, source_system=source_system, source_component=source_component, clock=clock
+                )
+            elif scheme in ("udp", "udpin", "udpout"):
                 _split_hostport(rest, scheme)
                 self._conn = mavutil.mavlink_connection(
                     connection,
@@ -192,19 +466,14 @@ class PymavlinkLink:
                     retries=1,
                 )
             elif connection.startswith("/") or connection.upper().startswith("COM"):
-                device, _, baud = connection.partition(",")
-                self._conn = mavutil.mavlink_connection(
-                    device,
-                    baud=int(baud) if baud else 57600,
-                    source_system=source_system,
-                    source_component=source_component,
-                )
+                self._conn = _open_serial(connection, source_system=source_system, source_component=source_component, clock=clock)
             else:
                 raise LinkError(f"{connection}: unknown connection string (udp:, udpin:, udpout:, tcp:, tcpin: or a serial device)")
         except LinkError:
             raise
         except (OSError, ValueError) as exc:
-            raise LinkError(f"{connection}: cannot open: {exc}") from exc
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise LinkError(f"{connection}: cannot open: {why}") from exc
         self._conn.mav.robust_parsing = True
         self.mav: mavlink2.MAVLink = self._conn.mav
         self._datagrams = isinstance(self._conn, mavutil.mavudp)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .link import MavMessage, mavlink2
-from .mission_protocol import DownloadMachine, MissionItemLike, RetryPolicy, UploadMachine, same_mission
+from .mission_protocol import DownloadMachine, MissionItemLike, RetryPolicy, RttEstimator, UploadMachine, same_mission
 from .vehicle import CommandMachine, set_mode_command
 
 M = mavlink2
@@ -86,6 +86,9 @@ class MissionJob:
         Arm after switching to AUTO (``--takeoff`` on the ground).
     policy : RetryPolicy
         Per-message timeout and retries of every transfer.
+    rtt : RttEstimator, optional
+        The aircraft's round-trip estimate, shared by every transfer and
+        command of the job (and, from the fleet, with its other machines).
     max_uploads : int
         Upload attempts (refusals, timeouts and failed verifications count).
     backoff_s : sequence of float
@@ -110,7 +113,9 @@ class MissionJob:
         max_uploads: int = 4,
         backoff_s: Sequence[float] = (2.0, 4.0, 8.0),
         tag: Any = None,
+        rtt: RttEstimator | None = None,
     ) -> None:
+        self.rtt = rtt if rtt is not None else RttEstimator()
         self.items = list(items)
         self.target_system = target_system
         self.target_component = target_component
@@ -189,6 +194,7 @@ class MissionJob:
             target_component=self.target_component,
             own_system=self.own_system,
             policy=self.policy,
+            rtt=self.rtt,
         )
         return self._machine.start(now_s)
 
@@ -224,6 +230,7 @@ class MissionJob:
                 target_component=self.target_component,
                 own_system=self.own_system,
                 policy=self.policy,
+                rtt=self.rtt,
             )
             return self._machine.start(now_s)
         if self.phase == "verify":
@@ -265,6 +272,7 @@ class MissionJob:
                 target_system=self.target_system,
                 target_component=self.target_component,
                 own_system=self.own_system,
+                rtt=self.rtt,
             )
             return self._machine.start(now_s)
         # idempotent and confirmed by the next MISSION_CURRENT: resend sooner than a transfer would
@@ -278,7 +286,8 @@ class MissionJob:
         self.phase = "mode"
         command, params = set_mode_command(self.flavour, "AUTO.MISSION" if self.flavour == "px4" else "AUTO")
         self._machine = CommandMachine(
-            command, params, target_system=self.target_system, target_component=self.target_component, own_system=self.own_system
+            command, params, target_system=self.target_system, target_component=self.target_component, own_system=self.own_system,
+            rtt=self.rtt,
         )
         return self._machine.start(now_s)
 
@@ -294,6 +303,7 @@ class MissionJob:
             target_system=self.target_system,
             target_component=self.target_component,
             own_system=self.own_system,
+            rtt=self.rtt,
         )
         return self._machine.start(now_s)
 

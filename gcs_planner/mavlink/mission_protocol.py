@@ -12,8 +12,13 @@ clock; the daemon multiplexes many of them in one loop.
 
 Behaviour that real autopilots need (see README, "MAVLink"):
 
-* timeouts and retries as the MAVLink guide gives them (1.5 s per request,
-  5 retries);
+* timeouts and retries: the MAVLink guide gives 1.5 s per request and 5
+  retries (``RetryPolicy(adaptive=False)``).  By default the timeout adapts to
+  the link instead (:class:`RttEstimator`): smoothed round-trip time plus
+  four deviations, as TCP computes it (RFC 6298, Karn's rule), between 0.2 s
+  and the guide's 1.5 s, doubled after every timeout until a fresh sample;
+  the patience stays the guide's, a transfer fails after
+  ``(retries + 1) * timeout_s`` without an answer;
 * legacy MISSION_REQUEST (ArduPlane 4.x always uses it; PX4 after boot) is
   answered with MISSION_ITEM_INT, which both accept;
 * duplicated and out-of-order requests are answered again; requests beyond
@@ -34,6 +39,7 @@ __all__ = [
     "MissionItemLike",
     "MissionResult",
     "RetryPolicy",
+    "RttEstimator",
     "UploadMachine",
     "WireItem",
     "mission_result_name",
@@ -42,6 +48,7 @@ __all__ = [
 ]
 
 import logging
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -106,14 +113,104 @@ class RetryPolicy:
 
     Attributes
     ----------
-    timeout_s : float
-        How long to wait for the vehicle's next message before resending.
+    timeout_s : float, s
+        Fixed (``adaptive=False``): how long to wait for the vehicle's next
+        message before resending.  Adaptive: the cap of the retransmission
+        timeout (RTO).
     retries : int
-        Resends of the same message before the transfer fails.
+        Fixed: resends of the same message before the transfer fails.
+        Adaptive: the patience is the same time, ``(retries + 1) *
+        timeout_s`` without an answer, however many resends the shorter
+        timeout fits in it.
+    adaptive : bool
+        Resend after the RTO of the link's measured round trip
+        (:class:`RttEstimator`) instead of after ``timeout_s``.
+    min_timeout_s : float, s
+        The floor of the adaptive RTO.
     """
 
     timeout_s: float = 1.5
     retries: int = 5
+    adaptive: bool = True
+    min_timeout_s: float = 0.2
+
+    @property
+    def patience_s(self) -> float:
+        """Silence after which a transfer fails, s."""
+        return (self.retries + 1) * self.timeout_s
+
+
+class RttEstimator:
+    """The round-trip time of one vehicle's link and its retransmission timeout (mutable).
+
+    RFC 6298: the first sample R sets SRTT = R and RTTVAR = R / 2; later ones
+    RTTVAR = 3/4 RTTVAR + 1/4 |SRTT - R| and SRTT = 7/8 SRTT + 1/8 R; the RTO
+    is SRTT + max(G, 4 RTTVAR), with G = ``granularity_s`` (a floor on the
+    margin so that a perfectly steady link still tolerates a slower answer).
+    Before any sample the RTO is the cap.  Every timeout doubles it (up to
+    the cap); callers sample only request and answer pairs whose request
+    went out once (Karn's rule).
+
+    Unlike TCP, an answer to a resent request (no sample) can also end the
+    backoff: on a lossy radio most exchanges need a resend, and keeping the
+    doubled RTO until the next clean sample made uploads at 30% loss as slow
+    as with the fixed 1.5 s.  It does when it came as quickly after the last
+    copy as the estimate expects (within SRTT + max(G, 4 RTTVAR): the
+    earlier copies were lost), and fewer than ``stall_after`` such answers
+    came in a row.  Otherwise (an answer later than that, as when the round
+    trip grew beyond the RTO and the answer is the first copy's) the backoff
+    is kept until a valid sample, as RFC 6298 does, so a link that became
+    slow still gets measured.
+
+    One estimator is shared by every protocol machine of a vehicle: commands
+    and mission transfers alike measure it and use it.
+    """
+
+    def __init__(self, *, granularity_s: float = 0.1, stall_after: int = 8) -> None:
+        self.granularity_s = granularity_s
+        self.stall_after = stall_after
+        self.srtt_s: float | None = None
+        self.rttvar_s = 0.0
+        self.backoff = 0
+        self.samples = 0
+        self.ambiguous_run = 0  # answers to resent requests since the last valid sample
+
+    def sample(self, rtt_s: float) -> None:
+        """One measured round trip, s (non-finite or negative values are ignored)."""
+        if not (math.isfinite(rtt_s) and rtt_s >= 0.0):
+            return
+        if self.srtt_s is None:
+            self.srtt_s = rtt_s
+            self.rttvar_s = rtt_s / 2.0
+        else:
+            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - rtt_s)
+            self.srtt_s = 0.875 * self.srtt_s + 0.125 * rtt_s
+        self.samples += 1
+        self.backoff = 0
+        self.ambiguous_run = 0
+
+    def ambiguous(self, since_last_send_s: float) -> None:
+        """An answer to a resent request arrived, ``since_last_send_s`` after the last copy: no sample (Karn).
+
+        The backoff ends when the answer looks like one to the last copy (class docstring).
+        """
+        self.ambiguous_run += 1
+        if self.srtt_s is None or self.ambiguous_run >= self.stall_after:
+            return
+        if since_last_send_s <= self.srtt_s + max(self.granularity_s, 4.0 * self.rttvar_s):
+            self.backoff = 0
+
+    def on_timeout(self) -> None:
+        """A request went unanswered: back off (doubling) until the next valid sample."""
+        self.backoff = min(self.backoff + 1, 16)
+
+    def rto_s(self, *, min_s: float = 0.2, max_s: float = 1.5) -> float:
+        """The retransmission timeout, s, within [min(min_s, max_s), max_s]."""
+        lo = min(min_s, max_s)
+        if self.srtt_s is None:
+            return max_s
+        base = self.srtt_s + max(self.granularity_s, 4.0 * self.rttvar_s)
+        return min(max_s, max(lo, base) * 2.0**self.backoff)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -161,18 +258,25 @@ class _Machine:
         own_system: int = 255,
         mission_type: int = 0,
         policy: RetryPolicy = RetryPolicy(),
+        rtt: RttEstimator | None = None,
     ) -> None:
         self.target_system = target_system
         self.target_component = target_component
         self.own_system = own_system
         self.mission_type = mission_type
         self.policy = policy
+        self.rtt = rtt if rtt is not None else RttEstimator()
         self.result: MissionResult | None = None
         self._deadline = 0.0
         self._attempts = 0
         self._resends = 0
         self._last: list[MavMessage] = []
         self._t0 = 0.0
+        self._progress_at = 0.0
+        self._key: tuple[Any, ...] | None = None  # the request awaiting its answer
+        self._key_sent_at = 0.0
+        self._key_sends = 0
+        self._key_last_at = 0.0
 
     def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         """Consume one message; returns what to send in reply."""
@@ -185,12 +289,35 @@ class _Machine:
     def done(self) -> bool:
         return self.result is not None
 
-    def _arm(self, now_s: float, out: list[MavMessage], *, fresh: bool = True) -> list[MavMessage]:
-        self._deadline = now_s + self.policy.timeout_s
+    def _timeout_s(self) -> float:
+        p = self.policy
+        return self.rtt.rto_s(min_s=p.min_timeout_s, max_s=p.timeout_s) if p.adaptive else p.timeout_s
+
+    def _arm(self, now_s: float, out: list[MavMessage], *, fresh: bool = True, key: tuple[Any, ...] | None = None) -> list[MavMessage]:
+        """Send ``out`` and wait; ``key`` names the request (the same key again is a resend)."""
+        self._deadline = now_s + self._timeout_s()
         if fresh:
             self._attempts = 0
+            self._progress_at = now_s
+        if key is not None:
+            if key == self._key:
+                self._key_sends += 1
+            else:
+                self._key, self._key_sent_at, self._key_sends = key, now_s, 1
+            self._key_last_at = now_s
         self._last = out
         return out
+
+    def _answered(self, key: tuple[Any, ...], now_s: float) -> None:
+        """The answer to request ``key`` arrived: a round-trip sample if it went out once (Karn)."""
+        if self._key == key:
+            if self._key_sends == 1 and now_s <= self._deadline:
+                self.rtt.sample(now_s - self._key_sent_at)
+            elif self._key_sends == 1:
+                pass  # overdue (read after its timeout fell due): likely the vehicle's own re-request, no sample
+            else:
+                self.rtt.ambiguous(now_s - self._key_last_at)
+            self._key = None
 
     def _from_vehicle(self, msg: MavMessage) -> bool:
         if msg.get_srcSystem() != self.target_system:
@@ -207,12 +334,24 @@ class _Machine:
         return self._timeout(now_s)
 
     def _timeout(self, now_s: float) -> list[MavMessage]:
-        if self._attempts >= self.policy.retries:
+        p = self.policy
+        if p.adaptive:
+            if now_s - self._progress_at >= p.patience_s - 1e-9:
+                self._finish(now_s, ok=False, ack=None, reason="timeout")
+                return []
+            self.rtt.on_timeout()
+        elif self._attempts >= p.retries:
             self._finish(now_s, ok=False, ack=None, reason="timeout")
             return []
         self._attempts += 1
         self._resends += 1
-        return self._arm(now_s, self._last, fresh=False)
+        if self._key is not None:
+            self._key_sends += 1
+            self._key_last_at = now_s
+        out = self._arm(now_s, self._last, fresh=False)
+        if p.adaptive:  # fail exactly when the patience runs out
+            self._deadline = min(self._deadline, self._progress_at + p.patience_s)
+        return out
 
     def _finish(self, now_s: float, *, ok: bool, ack: int | None, reason: str, items: tuple[WireItem, ...] = ()) -> None:
         self.result = MissionResult(
@@ -238,6 +377,9 @@ class UploadMachine(_Machine):
     mission_type : int
         MAV_MISSION_TYPE (0 = mission).
     policy : RetryPolicy
+    rtt : RttEstimator, optional
+        The vehicle's round-trip estimate, shared with its other machines
+        (a fresh one when not given).
     """
 
     def __init__(
@@ -249,6 +391,7 @@ class UploadMachine(_Machine):
         own_system: int = 255,
         mission_type: int = 0,
         policy: RetryPolicy = RetryPolicy(),
+        rtt: RttEstimator | None = None,
     ) -> None:
         super().__init__(
             target_system=target_system,
@@ -256,6 +399,7 @@ class UploadMachine(_Machine):
             own_system=own_system,
             mission_type=mission_type,
             policy=policy,
+            rtt=rtt,
         )
         for i, it in enumerate(items):
             if it.seq != i:
@@ -269,20 +413,22 @@ class UploadMachine(_Machine):
         count = MAV.MAVLink_mission_count_message(
             self.target_system, self.target_component, len(self.items), self.mission_type
         )
-        return self._arm(now_s, [count])
+        return self._arm(now_s, [count], key=("count",))
 
     def _on_request(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         seq = int(msg.seq)
         if not 0 <= seq < len(self.items):
             _log.debug("sys %d requested item %d of %d: ignored", self.target_system, seq, len(self.items))
             return []
+        self._answered(("count",) if seq == 0 else ("item", seq - 1), now_s)
         self.requested.add(seq)
         self._error_ack = None  # the vehicle goes on after an error ACK: so do we
-        return self._arm(now_s, [self._item_message(self.items[seq])])
+        return self._arm(now_s, [self._item_message(self.items[seq])], key=("item", seq))
 
     def _on_ack(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         code = int(msg.type)
         if code == ACCEPTED:
+            self._answered(("item", len(self.items) - 1), now_s)
             if len(self.requested) == len(self.items):
                 self._finish(now_s, ok=True, ack=code, reason="accepted")
             else:
@@ -338,7 +484,9 @@ class DownloadMachine(_Machine):
 
     def start(self, now_s: float) -> list[MavMessage]:
         self._t0 = now_s
-        return self._arm(now_s, [MAV.MAVLink_mission_request_list_message(self.target_system, self.target_component, self.mission_type)])
+        return self._arm(
+            now_s, [MAV.MAVLink_mission_request_list_message(self.target_system, self.target_component, self.mission_type)], key=("list",)
+        )
 
     def _request(self, seq: int) -> MavMessage:
         return MAV.MAVLink_mission_request_int_message(self.target_system, self.target_component, seq, self.mission_type)
@@ -347,12 +495,13 @@ class DownloadMachine(_Machine):
         assert self.count is not None
         for seq in range(self.count):
             if seq not in self.received:
-                return self._arm(now_s, [self._request(seq)])
+                return self._arm(now_s, [self._request(seq)], key=("request", seq))
         items = tuple(self.received[s] for s in range(self.count))
         self._finish(now_s, ok=True, ack=ACCEPTED, reason="accepted", items=items)
         return [MAV.MAVLink_mission_ack_message(self.target_system, self.target_component, ACCEPTED, self.mission_type)]
 
     def _on_count(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
+        self._answered(("list",), now_s)
         if self.count is None:
             self.count = int(msg.count)
         return self._next(now_s)
@@ -360,6 +509,7 @@ class DownloadMachine(_Machine):
     def _on_item(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         if self.count is None or not 0 <= int(msg.seq) < self.count:
             return []
+        self._answered(("request", int(msg.seq)), now_s)
         self.received[int(msg.seq)] = _wire_item(msg)
         return self._next(now_s)
 
@@ -382,10 +532,13 @@ class ClearMachine(_Machine):
 
     def start(self, now_s: float) -> list[MavMessage]:
         self._t0 = now_s
-        return self._arm(now_s, [MAV.MAVLink_mission_clear_all_message(self.target_system, self.target_component, self.mission_type)])
+        return self._arm(
+            now_s, [MAV.MAVLink_mission_clear_all_message(self.target_system, self.target_component, self.mission_type)], key=("clear",)
+        )
 
     def _on_ack(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         code = int(msg.type)
+        self._answered(("clear",), now_s)
         ok = code == ACCEPTED
         self._finish(now_s, ok=ok, ack=code, reason="accepted" if ok else f"rejected: {mission_result_name(code)}")
         return []

@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .link import MavMessage, mavlink2
-from .mission_protocol import RetryPolicy
+from .mission_protocol import RetryPolicy, RttEstimator
 
 M = mavlink2
 
@@ -302,6 +302,11 @@ class CommandMachine:
         accepts MAV_CMD_DO_REPOSITION only as COMMAND_INT.
     policy : RetryPolicy
         IN_PROGRESS acks extend the wait; TEMPORARILY_REJECTED is retried.
+        Adaptive (the default): resends after the RTO of ``rtt``, fails after
+        ``policy.patience_s`` without an answer.
+    rtt : RttEstimator, optional
+        The vehicle's round-trip estimate: COMMAND_LONG to COMMAND_ACK is
+        sampled (Karn's rule), shared with its mission transfers.
     """
 
     def __init__(
@@ -315,9 +320,15 @@ class CommandMachine:
         use_int: bool = False,
         frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
         policy: RetryPolicy = RetryPolicy(timeout_s=1.0, retries=3),
+        rtt: RttEstimator | None = None,
     ) -> None:
         if len(params) != 7:
             raise ValueError("a command takes 7 params")
+        self.rtt = rtt if rtt is not None else RttEstimator()
+        self._sent_at = 0.0
+        self._last_sent_at = 0.0
+        self._progress_at = 0.0
+        self._sends = 0
         self.command = command
         self.params = params
         self.target_system = target_system
@@ -349,8 +360,14 @@ class CommandMachine:
             self.target_system, self.target_component, self.command, min(self._attempt, 255), *p
         )
 
+    def _timeout_s(self) -> float:
+        p = self.policy
+        return self.rtt.rto_s(min_s=p.min_timeout_s, max_s=p.timeout_s) if p.adaptive else p.timeout_s
+
     def start(self, now_s: float) -> list[MavMessage]:
-        self._deadline = now_s + self.policy.timeout_s
+        self._deadline = now_s + self._timeout_s()
+        self._sent_at = self._progress_at = self._last_sent_at = now_s
+        self._sends = 1
         return [self._message()]
 
     def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
@@ -360,12 +377,18 @@ class CommandMachine:
             return []
         code = int(msg.result)
         name = M.enums["MAV_RESULT"][code].name if code in M.enums["MAV_RESULT"] else str(code)
+        if self._sends == 1 and now_s <= self._deadline:  # Karn's rule: only an answer to a command sent once, in time
+            self.rtt.sample(now_s - self._sent_at)
+        elif self._sends > 1:
+            self.rtt.ambiguous(now_s - self._last_sent_at)
+        self._sends = 0  # later acks (IN_PROGRESS, then the result) are no samples
+        self._progress_at = now_s
         if code == M.MAV_RESULT_ACCEPTED:
             self.result = CommandResult(ok=True, result=code, reason="accepted")
         elif code == M.MAV_RESULT_IN_PROGRESS:
             self._deadline = now_s + 3 * self.policy.timeout_s
         elif code == M.MAV_RESULT_TEMPORARILY_REJECTED and self._attempt < self.policy.retries:
-            self._deadline = now_s + self.policy.timeout_s  # try again at the next tick
+            self._deadline = now_s + self.policy.timeout_s  # "not now": try again after the full timeout, whatever the round trip
         else:
             self.result = CommandResult(ok=False, result=code, reason=name)
         return []
@@ -373,9 +396,19 @@ class CommandMachine:
     def on_tick(self, now_s: float) -> list[MavMessage]:
         if self.done or now_s < self._deadline:
             return []
-        if self._attempt >= self.policy.retries:
+        p = self.policy
+        if p.adaptive:
+            if now_s - self._progress_at >= p.patience_s - 1e-9:
+                self.result = CommandResult(ok=False, result=None, reason="timeout")
+                return []
+            self.rtt.on_timeout()
+        elif self._attempt >= p.retries:
             self.result = CommandResult(ok=False, result=None, reason="timeout")
             return []
         self._attempt += 1
-        self._deadline = now_s + self.policy.timeout_s
+        self._sends += 1
+        self._last_sent_at = now_s
+        self._deadline = now_s + self._timeout_s()
+        if p.adaptive:
+            self._deadline = min(self._deadline, self._progress_at + p.patience_s)
         return [self._message()]
