@@ -15,17 +15,24 @@ mission counts as changed when the aircraft's loiter circle moves by more than
 aircraft has no verified mission of ours: an aircraft already loitering where
 the new plan wants it is left alone.
 
+Every plan warning is logged as its own WARNING line when it first appears
+(keyed by :func:`warning_key`, so that changing measurements do not make it
+new), not again while it persists, at INFO when it clears, and again when it
+returns; :meth:`Daemon.current_warnings` gives them to the live status.
+
 Two clocks: ``clock`` schedules plans and ages tracks (simulated time in
-``demo``), ``protocol_clock`` times MAVLink retries (always wall time, as the
-links are real sockets).
+``demo``; ``--clock feed`` or ``--speedup`` against a simulator:
+:mod:`gcs_planner.runtime`), ``protocol_clock`` times MAVLink retries (always
+wall time, as the links are real sockets).
 """
 
 from __future__ import annotations
 
-__all__ = ["Daemon", "DaemonOptions", "VehicleStatus"]
+__all__ = ["Daemon", "DaemonOptions", "VehicleStatus", "warning_key"]
 
 import logging
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -45,12 +52,30 @@ from .planning.geofence import check_mission
 from .planning.missions import MissionItem, loiter_changed, loiter_key
 from .planning.phasing import SPEED_STEP_M_S, plan_speeds
 from .planning.pipeline import PlanningContext, build_plan
+from .text import group_label, num
 from .tracks.feed import TrackIngest, TrackSource
 from .tracks.table import TrackTable
 
 _log = logging.getLogger("gcs_planner.daemon")
 
 _PHASE_PERIOD_S = 1.0  # phase keeping runs once a second (daemon clock)
+
+# a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
+_NUMBER = re.compile(r"(\b(?:vehicles?|groups?|sys|sysid|and)\s+)?([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)")
+_NUMBER_LIST = re.compile(r"#(?:\s*,\s*#)*(?:\s*\.\.\.)?")
+
+
+def warning_key(text: str) -> str:
+    """The identity of a plan warning across plans: its text with measured numbers replaced by ``#``.
+
+    ``vehicle 3: mission item 5 (command 16) item at (812, -40) m leaves the
+    geofence by 123.0 m`` and the same with ``item 6`` and ``by 121.7 m`` are
+    one warning; numbers naming a vehicle or a group (``vehicle 3``, ``group 2``,
+    ``groups 1 and 2``) are kept, so each aircraft's and group's warnings stay
+    their own; a list of numbers (``ids 4, 17, 80 ...``) counts as one.
+    """
+    key = _NUMBER.sub(lambda m: m.group(0) if m.group(1) else "#", text)
+    return _NUMBER_LIST.sub("#", key)  # "(ids 4, 17, 80 ...)": however many
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -160,6 +185,8 @@ class Daemon:
         self.upload_times_s: list[float] = []
         self.speed_commands: dict[int, float] = {}  # last airspeed demand sent per sysid (phase keeping)
         self._next_phase_s = -math.inf
+        self.active_warnings: dict[str, str] = {}  # warning_key -> latest text, of the last plan (status)
+        self._warning_since: dict[str, int] = {}  # warning_key -> the plan it appeared in
 
     # ------------------------------------------------------------------ loop
 
@@ -202,7 +229,7 @@ class Daemon:
             self.speed_commands[sysid] = v
             cmd = CommandMachine(
                 MAV_CMD_DO_CHANGE_SPEED, (0.0, v, -1.0, 0.0, 0.0, 0.0, 0.0), target_system=sysid,
-                target_component=rec.telemetry.compid, own_system=self.fleet.own_sysid,
+                target_component=rec.telemetry.compid, own_system=self.fleet.own_sysid, rtt=rec.rtt,
             )
             rec.machines.append(cmd)
             self.fleet.send_to(rec, cmd.start(pnow))
@@ -255,7 +282,7 @@ class Daemon:
         e, n, _ = geodetic_to_enu(lo.x * 1e-7, lo.y * 1e-7, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
         rec.circle = (float(e), float(n), abs(lo.param3), "cw" if lo.param3 > 0 else "ccw")
         rec.uploaded_key = rec.circle
-        _log.info("sys %d already flies a loiter at (%.0f, %.0f) r %.0f m", rec.sysid, e, n, abs(lo.param3))
+        _log.info("sys %d already flies a loiter at (%s) r %.0f m", rec.sysid, f"{num(e)}, {num(n)}", abs(lo.param3))
 
     # ------------------------------------------------------------------ planning
 
@@ -334,6 +361,7 @@ class Daemon:
         self.plan = plan
         self.plans += 1
         uploads = 0
+        upload_warnings: list[str] = []
         by_vehicle = plan.assignment.by_vehicle() if plan.assignment else {}
         circles = {c.group: c for c in plan.circles}
         for rec, vs in pairs:
@@ -351,33 +379,55 @@ class Daemon:
             if self.scenario.geofence is not None:
                 problems = check_mission(items, self.scenario.geofence, origin=self.scenario.origin, vehicle_id=rec.sysid)
                 if problems:
-                    for pr in problems:
-                        _log.warning("sys %d: not uploaded: %s", rec.sysid, pr.message)
+                    upload_warnings.extend(f"sys {rec.sysid}: not uploaded: {pr.message}" for pr in problems)
                     continue
             self._start_job(rec, items, key, pnow)
             uploads += 1
-        for w in plan.warnings:
-            _log.debug("plan %d: %s", self.plans, w)
+        warnings = [*plan.warnings, *upload_warnings]
+        keys = {warning_key(w) for w in warnings}
         _log.info(
-            "plan %d (%s): %d tracks, %d groups, Q %.3f, V %s, %s; %d upload(s); %.0f ms; %d warning(s)",
+            "plan %d (%s): %d tracks, %d groups, Q %.3f, V %s, %s; %d upload(s); %.0f ms; %d warning(s)%s",
             self.plans,
             reason,
             len(plan.tracks),
             len(plan.grouping.groups),
             plan.grouping.modularity,
             "/".join(f"{c.visibility:.2f}" for c in plan.circles),
-            ", ".join(f"sys {v}->g{a.group_id}" for v, a in sorted(by_vehicle.items())),
+            ", ".join(f"sys {v}->{_group_word(a.group_id)}" for v, a in sorted(by_vehicle.items())),
             uploads,
             plan.timing_ms.get("total", 0.0),
-            len(plan.warnings),
+            len(keys),
+            f" ({len(keys - set(self.active_warnings))} new)" if keys else "",
             extra={"fields": {"event": "plan", "plan": self.plans, "reason": reason, "tracks": len(plan.tracks),
                               "groups": len(plan.grouping.groups), "modularity": plan.grouping.modularity,
                               "visibility": [c.visibility for c in plan.circles],
                               "assignments": {str(v): a.group_id for v, a in by_vehicle.items()},
-                              "uploads": uploads, "timing_ms": plan.timing_ms, "warnings": list(plan.warnings)}},
+                              "uploads": uploads, "timing_ms": plan.timing_ms, "warnings": warnings}},
         )
+        self._report_warnings(warnings)
         if self.plan_out is not None and self.plan_writer is not None:
             self.plan_writer(self.plan_out / f"plan-{self.plans:04d}.json", plan)
+
+    def _report_warnings(self, warnings: list[str]) -> None:
+        """Log each distinct warning once while it persists (WARNING), and when it clears (INFO)."""
+        current: dict[str, str] = {}
+        for w in warnings:
+            current.setdefault(warning_key(w), w)
+        for key, text in current.items():
+            if key not in self.active_warnings:
+                _log.warning("plan %d: %s", self.plans, text,
+                             extra={"fields": {"event": "plan_warning", "plan": self.plans, "warning": text, "key": key}})
+        for key, text in self.active_warnings.items():
+            if key not in current:
+                _log.info("plan %d: cleared: %s", self.plans, text,
+                          extra={"fields": {"event": "plan_warning_cleared", "plan": self.plans, "warning": text, "key": key}})
+        self._warning_since = {k: self._warning_since.get(k, self.plans) for k in current}
+        self.active_warnings = current
+
+    def current_warnings(self) -> list[str]:
+        """The latest plan's warnings (one per :func:`warning_key`), the most recently appeared first (live status)."""
+        order = sorted(self.active_warnings, key=lambda k: -self._warning_since.get(k, 0))  # stable: plan order within a plan
+        return [self.active_warnings[k] for k in order]
 
     def _prepare(self, rec: VehicleRecord, items: tuple[MissionItem, ...], vs: VehicleState) -> list[MissionItem]:
         """Fill ArduPilot's home item; add a takeoff for an aircraft on the ground."""
@@ -418,6 +468,7 @@ class Daemon:
             policy=self.options.policy,
             max_uploads=self.options.upload_attempts,
             tag=key,
+            rtt=rec.rtt,
         )
         if rec.job is not None and not rec.job.done:
             rec.machines.append(_Deferred(job, rec.job))
@@ -484,6 +535,12 @@ class Daemon:
             "feed": {k: getattr(self.ingest.stats, k) for k in self.ingest.stats.__slots__},
             "uploads": len(self.upload_times_s),
         }
+
+
+def _group_word(group: int) -> str:
+    """``g3``, ``shared``, ``idle`` (the plan log line's assignments)."""
+    label = group_label(group)
+    return f"g{label}" if label.lstrip("-").isdigit() else label
 
 
 class _Deferred:

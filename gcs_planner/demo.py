@@ -4,10 +4,12 @@ The SITL runs in-process on loopback sockets (its MAVLink endpoint and its
 GMTI feed, both UDP), paced at ``speedup`` times real time in a thread; the
 daemon runs against it exactly as against real aircraft, with the
 simulation's clock for its schedule.  Every simulated second the ground truth
-is recorded; at the end the fraction of the targets inside the area that some
-camera sees (line of sight, range and cone, with the cameras pointed by the
-``camera.boresight`` policy at what the ground station knows: README,
-"Camera model") is computed from it, and a plot of the paths is written.
+is recorded together with the fraction of the targets inside the area that
+some camera sees (line of sight, range and cone, with the cameras pointed by
+the ``camera.boresight`` policy at what the ground station knows: README,
+"Camera model"), and the caller hears of the progress (:class:`DemoProgress`:
+the CLI's live table or a line a simulated minute); at the end a summary and a
+plot of the paths are written.
 
 This module and the Monte Carlo are the only parts of ``gcs_planner`` that
 import ``sitl``.
@@ -15,7 +17,7 @@ import ``sitl``.
 
 from __future__ import annotations
 
-__all__ = ["DemoResult", "DemoVehicle", "run_demo"]
+__all__ = ["DemoProgress", "DemoResult", "DemoVehicle", "run_demo"]
 
 import json
 import logging
@@ -25,12 +27,17 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .daemon import VehicleStatus
 from .model import Scenario
 from .planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
 from .runtime import build_daemon
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 _log = logging.getLogger("gcs_planner.demo")
 
@@ -42,6 +49,38 @@ class DemoVehicle:
     mode: str
     final_m: tuple[float, float]
     circle_distance_m: float | None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DemoProgress:
+    """Where a running demo is, once per simulated second.
+
+    Attributes
+    ----------
+    sim_s, total_s : float, s
+        Simulated time so far, and the simulated time the demo runs for.
+    wall_s : float, s
+    visible_now : float or None
+        The visible fraction in this second (None: no target inside the area).
+    visible_mean : float or None
+        Its mean over the seconds so far (None before the first).
+    plans, uploads, tracks : int
+    vehicles : tuple of VehicleStatus
+        The daemon's status rows (the live table).
+    warnings : tuple of str
+        The current plan warnings.
+    """
+
+    sim_s: float
+    total_s: float
+    wall_s: float
+    visible_now: float | None
+    visible_mean: float | None
+    plans: int
+    uploads: int
+    tracks: int
+    vehicles: tuple[VehicleStatus, ...]
+    warnings: tuple[str, ...]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -82,8 +121,12 @@ def run_demo(
     speedup: float,
     out_dir: Path,
     should_stop: Callable[[], bool] = lambda: False,
+    on_progress: Callable[[DemoProgress], None] | None = None,
 ) -> DemoResult:
     """Fly the scenario for ``minutes`` of simulated time; returns the summary.
+
+    ``on_progress`` is called once per simulated second, between the daemon's
+    steps (:class:`DemoProgress`).
 
     Raises
     ------
@@ -107,7 +150,10 @@ def run_demo(
         clock=lambda: sim.now_s,
     )
     samples: list[_Sample] = []
+    visible_list: list[float] = []  # per second with targets inside the area, as it is recorded
     sysids = sim.sysids()
+    los = daemon.context.los
+    end_s = 60.0 * minutes
 
     def record() -> None:
         if samples and sim.now_s < samples[-1].t_s + 1.0:
@@ -122,14 +168,24 @@ def run_demo(
                     aims[sysids.index(a.vehicle_id)] = centroid[a.group_id]
         known = daemon.table.tracks(sim.now_s).positions_m
         known = known[scenario.area.contains(known)]
-        samples.append(_Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes,
-                               aims=aims, known_xy=known))
+        sample = _Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes,
+                         aims=aims, known_xy=known)
+        samples.append(sample)
+        v = _sample_visible(sample, scenario, los)
+        if v is not None:
+            visible_list.append(v)
+        if on_progress is not None:
+            on_progress(DemoProgress(
+                sim_s=sample.t_s, total_s=end_s, wall_s=time.monotonic() - t0, visible_now=v,
+                visible_mean=float(np.mean(visible_list)) if visible_list else None, plans=daemon.plans,
+                uploads=len(daemon.upload_times_s), tracks=len(daemon.table), vehicles=tuple(daemon.status()),
+                warnings=tuple(daemon.current_warnings()),
+            ))
 
     stop = threading.Event()
     sim_thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": speedup, "stop": stop}, daemon=True)
     t0 = time.monotonic()
     sim_thread.start()
-    end_s = 60.0 * minutes
     try:
         # samples are taken in this thread, between the daemon's steps: its track table is never read mid-update
         daemon.run(lambda: should_stop() or sim.now_s >= end_s or not sim_thread.is_alive(), on_step=record)
@@ -142,9 +198,9 @@ def run_demo(
             daemon.source.close()
         sim.close()
     wall = time.monotonic() - t0
-    visible = _visible_fraction(samples, scenario, daemon)
+    visible = np.array(visible_list)
     vehicles = _vehicles(samples, sysids, daemon)
-    plot = _plot(out_dir / "demo.png", scenario, samples, daemon)
+    plot = _plot(out_dir / "demo.png", scenario, samples, daemon, visible)
     summary = out_dir / "summary.json"
     last = visible[-60:] if len(visible) else np.zeros(1)
     result = DemoResult(
@@ -181,25 +237,21 @@ def run_demo(
     return result
 
 
-def _visible_fraction(samples: list[_Sample], scenario: Scenario, daemon: object) -> np.ndarray:
-    """Per second: targets inside the area that any camera sees / targets inside the area."""
-    los = daemon.context.los  # type: ignore[attr-defined]
-    out = []
-    for s in samples:
-        inside = scenario.area.contains(s.targets_xy)
-        n = int(inside.sum())
-        if n == 0:
-            continue
-        tgt = np.column_stack([s.targets_xy[inside], np.zeros(n)])
-        if scenario.camera.boresight == "max_coverage" and len(s.known_xy):
-            known = np.column_stack([s.known_xy, np.zeros(len(s.known_xy))])
-            bore = boresight_max_coverage(s.uav_xyz, known, scenario.camera, los=los, joint=True)
-        else:
-            aim = np.where(np.isnan(s.aims), s.uav_xyz[:, :2], s.aims)  # unassigned: look straight down
-            bore = boresight_towards(s.uav_xyz, np.column_stack([aim, np.zeros(len(aim))]))
-        seen = camera_visible(los, s.uav_xyz, bore, tgt, scenario.camera).any(axis=0)
-        out.append(seen.mean())
-    return np.array(out)
+def _sample_visible(s: _Sample, scenario: Scenario, los: object) -> float | None:
+    """One second's visible fraction (None: no target inside the area)."""
+    inside = scenario.area.contains(s.targets_xy)
+    n = int(inside.sum())
+    if n == 0:
+        return None
+    tgt = np.column_stack([s.targets_xy[inside], np.zeros(n)])
+    if scenario.camera.boresight == "max_coverage" and len(s.known_xy):
+        known = np.column_stack([s.known_xy, np.zeros(len(s.known_xy))])
+        bore = boresight_max_coverage(s.uav_xyz, known, scenario.camera, los=los, joint=True)
+    else:
+        aim = np.where(np.isnan(s.aims), s.uav_xyz[:, :2], s.aims)  # unassigned: look straight down
+        bore = boresight_towards(s.uav_xyz, np.column_stack([aim, np.zeros(len(aim))]))
+    seen = camera_visible(los, s.uav_xyz, bore, tgt, scenario.camera).any(axis=0)  # type: ignore[arg-type]
+    return float(seen.mean())
 
 
 def _vehicles(samples: list[_Sample], sysids: list[int], daemon: object) -> tuple[DemoVehicle, ...]:
@@ -219,31 +271,100 @@ def _vehicles(samples: list[_Sample], sysids: list[int], daemon: object) -> tupl
     return tuple(rows)
 
 
-def _plot(path: Path, scenario: Scenario, samples: list[_Sample], daemon: object) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
-    from matplotlib.figure import Figure  # noqa: PLC0415
-    from matplotlib.patches import Circle, Polygon  # noqa: PLC0415
+_TRAIL_S = 60.0  # the demo map shows the last minute of each path in colour (under a lap of a circle)
+_GAP_S = 3.0  # a longer silence in the once-a-second record breaks the plotted lines
 
-    fig = Figure(figsize=(7, 8))
+
+def _figure(scenario: Scenario, samples: list[_Sample], daemon: object, visible: np.ndarray | None = None) -> Figure:
+    """The demo's figure: a map (buildings shaded by height, the final plan's
+    loiter circles dashed black, each aircraft's last ``_TRAIL_S`` of flight in
+    its colour over its whole path drawn faint, start and end markers, targets
+    at the end) over a panel of the visible fraction against time."""
+    from matplotlib import colormaps  # noqa: PLC0415  (matplotlib only when a plot is drawn)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
+    from matplotlib.collections import PolyCollection  # noqa: PLC0415
+    from matplotlib.colors import ListedColormap  # noqa: PLC0415
+    from matplotlib.figure import Figure  # noqa: PLC0415, F811
+    from matplotlib.lines import Line2D  # noqa: PLC0415
+    from matplotlib.patches import Circle  # noqa: PLC0415
+
+    fig = Figure(figsize=(8.0, 11.0), layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    ax, ax_v = fig.subplots(2, 1, height_ratios=[4.0, 1.0])
     a = scenario.area
-    ax.plot([a.x_min_m, a.x_max_m, a.x_max_m, a.x_min_m, a.x_min_m], [a.y_min_m, a.y_min_m, a.y_max_m, a.y_max_m, a.y_min_m], "k:", lw=0.8)
-    for b in scenario.buildings:
-        ax.add_patch(Polygon(b.footprint_m, closed=True, fc="0.6", ec="0.3", lw=0.5))
-    if samples:
-        ax.scatter(samples[-1].targets_xy[:, 0], samples[-1].targets_xy[:, 1], s=4, c="tab:red", label="targets (end)")
-        xyz = np.stack([s.uav_xyz for s in samples])
-        for i in range(xyz.shape[1]):
-            ax.plot(xyz[:, i, 0], xyz[:, i, 1], lw=1.0, label=f"UAV {i + 1}")
+    ax.plot([a.x_min_m, a.x_max_m, a.x_max_m, a.x_min_m, a.x_min_m], [a.y_min_m, a.y_min_m, a.y_max_m, a.y_max_m, a.y_min_m],
+            "k:", lw=1.0, label="operational area")
+    if scenario.buildings:
+        heights = np.array([float(b.height_m) for b in scenario.buildings])
+        greys = ListedColormap(colormaps["Greys"](np.linspace(0.2, 0.85, 256)))  # light to dark grey, never white or black
+        coll = PolyCollection([np.asarray(b.footprint_m, float) for b in scenario.buildings], array=heights, cmap=greys,
+                              edgecolors="0.3", linewidths=0.4, zorder=1)
+        coll.set_clim(0.0, max(float(heights.max()), 1.0))
+        ax.add_collection(coll)
+        fig.colorbar(coll, ax=ax, label="building height, m", shrink=0.5, pad=0.01)
     plan = daemon.plan  # type: ignore[attr-defined]
-    if plan is not None:
-        for c in plan.circles:
-            ax.add_patch(Circle(c.center_m, c.radius_m, fill=False, ls="--", ec="k", lw=0.8))
+    for n, c in enumerate(plan.circles if plan is not None else ()):
+        # a wide pale band under the paths, dashed black edges: visible where the aircraft fly it
+        ax.add_patch(Circle(c.center_m, c.radius_m, fill=False, ec=(0.0, 0.0, 0.0, 0.15), lw=9, zorder=4))
+        ax.add_patch(Circle(c.center_m, c.radius_m, fill=False, ls=(0, (4, 4)), ec="k", lw=0.9, zorder=8,
+                            label="loiter circle (final plan)" if n == 0 else None))
+    if samples:
+        end = samples[-1]
+        ax.scatter(end.targets_xy[:, 0], end.targets_xy[:, 1], s=5, c="0.15", alpha=0.6, linewidths=0, zorder=3,
+                   label="targets at the end")
+        t = np.array([s.t_s for s in samples])
+        xyz = _broken(t, np.stack([s.uav_xyz for s in samples]))  # no chords across gaps in the record
+        recent = t >= t[-1] - _TRAIL_S
+        cmap = colormaps["tab10"]
+        for i in range(xyz.shape[1]):
+            color = cmap(i % 10)
+            ax.plot(xyz[:, i, 0], xyz[:, i, 1], color=color, lw=0.7, alpha=0.25, zorder=5)
+            # narrower for each later aircraft: paths flown on one shared circle show as stripes
+            lw = 2.0 + 1.2 * (xyz.shape[1] - 1 - i)
+            ax.plot(xyz[recent, i, 0], xyz[recent, i, 1], color=color, lw=lw, zorder=6, label=f"UAV {i + 1}",
+                    solid_capstyle="butt")
+            ax.plot(samples[0].uav_xyz[i, 0], samples[0].uav_xyz[i, 1], marker="^", ms=8, color=color, mec="k", mew=0.6, zorder=7)
+            ax.plot(end.uav_xyz[i, 0], end.uav_xyz[i, 1], marker="o", ms=8, color=color, mec="k", mew=0.6, zorder=7)
+        trail = f"last {_TRAIL_S / 60:.0f} min" if t[-1] - t[0] > _TRAIL_S else "whole flight"
+        ax.plot([], [], color="0.3", lw=2.0, label=f"path, {trail}")
+        if t[-1] - t[0] > _TRAIL_S:
+            ax.plot([], [], color="0.3", lw=0.7, alpha=0.35, label="path, earlier")
+        ax.add_line(Line2D([], [], ls="", marker="^", ms=8, color="w", mec="k", label="start"))
+        ax.add_line(Line2D([], [], ls="", marker="o", ms=8, color="w", mec="k", label=f"end (t = {t[-1]:.0f} s)"))
     ax.set_aspect("equal")
+    ax.autoscale_view()
     ax.set_xlabel("x (east), m")
     ax.set_ylabel("y (north), m")
     ax.set_title(f"{scenario.name}: demo paths")
-    ax.legend(loc="upper right", fontsize=7)
-    fig.savefig(path, dpi=110)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncols=3, fontsize=8, frameon=False)
+
+    # the visible fraction, per second with targets inside the area (as _sample_visible computes it)
+    t_vis = np.array([s.t_s for s in samples if scenario.area.contains(s.targets_xy).any()])
+    v = np.asarray(visible if visible is not None else (), dtype=float)
+    if len(v) and len(t_vis) == len(v):
+        ax_v.plot(t_vis / 60.0, 100.0 * _broken(t_vis, v), color="tab:blue", lw=1.2, label="targets in view")
+        ax_v.axhline(100.0 * float(v.mean()), color="tab:blue", ls="--", lw=0.8, label=f"mean {100 * v.mean():.1f}%")
+        ax_v.set_xlim(t_vis[0] / 60.0, max(t_vis[-1] / 60.0, t_vis[0] / 60.0 + 1e-3))
+        ax_v.legend(loc="lower right", fontsize=8)
+    else:
+        ax_v.text(0.5, 0.5, "no targets inside the area", ha="center", va="center", transform=ax_v.transAxes)
+    ax_v.set_ylim(0, 100)
+    ax_v.set_xlabel("time (min)")
+    ax_v.set_ylabel("visible (%)")
+    ax_v.set_title("targets inside the area that some camera sees", fontsize=10)
+    ax_v.grid(alpha=0.3)
+    return fig
+
+
+def _broken(t_s: np.ndarray, values: np.ndarray, *, gap_s: float = _GAP_S) -> np.ndarray:
+    """``values`` (float, first axis time) with NaN wherever the record skipped more than ``gap_s``
+    after the previous sample, so a plotted line breaks there instead of drawing a straight chord."""
+    out = np.array(values, dtype=float)
+    if len(t_s) > 1:
+        out[1:][np.diff(t_s) > gap_s] = np.nan
+    return out
+
+
+def _plot(path: Path, scenario: Scenario, samples: list[_Sample], daemon: object, visible: np.ndarray | None = None) -> Path:
+    _figure(scenario, samples, daemon, visible).savefig(path, dpi=110)
     return path

@@ -3,20 +3,26 @@
 The CLI (``gcs-planner --connect ...``), ``demo`` and the end-to-end tests
 build the daemon the same way, here: links, the track source, the track
 table, the fleet, the optional telemetry log and the plan writer.
+
+The daemon's clock (plans, track ages; README, "The ground station") is one of
+:class:`ScaledClock` (``--clock wall``, ``--speedup K``: K times wall time) or
+:class:`FeedClock` (``--clock feed``: the track feed's record times).  MAVLink
+timeouts always run on wall time: the links are real sockets.
 """
 
 from __future__ import annotations
 
-__all__ = ["build_daemon", "write_plan_json"]
+__all__ = ["FeedClock", "ScaledClock", "build_daemon", "make_clock", "write_plan_json"]
 
 import json
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .daemon import Daemon, DaemonOptions
-from .errors import GcsPlannerError, LinkError
+from .errors import GcsPlannerError, InputError, LinkError
 from .fleet import Fleet
 from .mavlink.link import Link, PymavlinkLink
 from .mavlink.mission_protocol import RetryPolicy
@@ -28,6 +34,104 @@ from .tracks.feed import TrackIngest, open_track_source
 from .tracks.table import TrackTable, TrackTableSettings
 
 _log = logging.getLogger("gcs_planner.daemon")
+
+
+class ScaledClock:
+    """Wall time times ``rate``, from zero (``--clock wall --speedup K``).
+
+    Parameters
+    ----------
+    rate : float
+        Daemon seconds per wall second (positive).
+    wall : callable returning seconds
+        The wall clock (``time.monotonic``).
+    """
+
+    def __init__(self, rate: float = 1.0, *, wall: Callable[[], float] = time.monotonic) -> None:
+        if not (math.isfinite(rate) and rate > 0):
+            raise InputError(f"--speedup must be a positive number, got {rate}")
+        self.rate = float(rate)
+        self._wall = wall
+        self._t0 = wall()
+
+    def __call__(self) -> float:
+        return self.rate * (self._wall() - self._t0)
+
+
+class FeedClock:
+    """The daemon's clock following the track feed's record times (``--clock feed``; mutable).
+
+    Every valid feed record's ``t_s`` (the simulator's or the sensor's time)
+    moves the clock forward to it; between records, and while the feed is
+    silent, the clock runs at ``rate`` times wall time (``--speedup``, 1 by
+    default), so that tracks still age and plans still come when the feed
+    stops.  It never goes back: a record older than the clock's reading is
+    stamped in the past, and after an extrapolation that ran ahead of the feed
+    the clock waits for the feed to catch up.  A jump of the feed's time
+    backwards by more than ``max_back_s`` (the simulator restarted) or forwards
+    by more than ``max_jump_s`` re-anchors the clock at its current reading
+    (logged).
+
+    Parameters
+    ----------
+    rate : float
+        Daemon seconds per wall second between records.
+    wall : callable returning seconds
+    max_back_s, max_jump_s : float, s
+    """
+
+    def __init__(self, *, rate: float = 1.0, wall: Callable[[], float] = time.monotonic,
+                 max_back_s: float = 5.0, max_jump_s: float = 600.0) -> None:
+        if not (math.isfinite(rate) and rate > 0):
+            raise InputError(f"--speedup must be a positive number, got {rate}")
+        self.rate = float(rate)
+        self._wall = wall
+        self.max_back_s = max_back_s
+        self.max_jump_s = max_jump_s
+        self._anchor_value = 0.0  # the clock's value at _anchor_wall
+        self._anchor_wall = wall()
+        self._last = 0.0  # the highest reading given (monotonic)
+        self._feed_t: float | None = None  # the newest feed time seen
+        self._offset = 0.0  # daemon time = feed time + offset
+        self.reanchors = 0
+
+    def __call__(self) -> float:
+        v = self._anchor_value + self.rate * (self._wall() - self._anchor_wall)
+        if v > self._last:
+            self._last = v
+        return self._last
+
+    @property
+    def feed_time_s(self) -> float | None:
+        """The newest feed time seen (s), None before the first record."""
+        return self._feed_t
+
+    def observe(self, t_s: float) -> float:
+        """A record's feed time: advance the clock to it; returns the record's daemon time (s)."""
+        t = float(t_s)
+        if self._feed_t is None or t < self._feed_t - self.max_back_s or t > self._feed_t + self.max_jump_s:
+            if self._feed_t is not None:
+                self.reanchors += 1
+                _log.info("track feed clock: the feed's time jumped from %.1f s to %.1f s; the clock goes on from %.1f s",
+                          self._feed_t, t, self())
+            self._offset = self() - t
+            self._feed_t = t
+        if t > self._feed_t:
+            self._feed_t = t
+        daemon_t = t + self._offset
+        if t >= self._feed_t and daemon_t >= self._anchor_value:
+            self._anchor_value = daemon_t
+            self._anchor_wall = self._wall()
+        return daemon_t
+
+
+def make_clock(kind: str, *, speedup: float = 1.0, wall: Callable[[], float] = time.monotonic) -> Callable[[], float]:
+    """The daemon's clock for ``--clock wall|feed`` and ``--speedup``."""
+    if kind == "wall":
+        return ScaledClock(speedup, wall=wall)
+    if kind == "feed":
+        return FeedClock(rate=speedup, wall=wall)
+    raise InputError(f"--clock must be 'wall' or 'feed', got {kind!r}")
 
 
 def write_plan_json(scenario: Scenario) -> Callable[[Path, Plan], None]:
@@ -56,6 +160,9 @@ def build_daemon(
 ) -> Daemon:
     """A daemon over ``connect`` (connection strings) and/or ready ``links``.
 
+    ``clock`` is the daemon's clock (:func:`make_clock`); a :class:`FeedClock`
+    is also handed to the track ingest, which advances it with every record.
+
     Raises
     ------
     LinkError
@@ -68,7 +175,10 @@ def build_daemon(
     source = None
     try:
         for spec in connect:
-            opened.append(PymavlinkLink(spec, source_system=own, source_component=190))
+            try:
+                opened.append(PymavlinkLink(spec, source_system=own, source_component=190))
+            except LinkError as exc:  # name the option, as the track feed's errors do
+                raise LinkError(f"--connect {exc}") from exc.__cause__
         if tracks:
             t = scenario.tracks
             source = open_track_source(tracks, max_datagram_bytes=t.max_datagram_bytes)
@@ -93,7 +203,8 @@ def build_daemon(
     fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=scenario.link.heartbeat_timeout_s, tlog=writer)
     t = scenario.tracks
     table = TrackTable(TrackTableSettings(timeout_s=t.timeout_s, gate_m=t.gate_m))
-    ingest = TrackIngest(scenario.origin, table, allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s)
+    ingest = TrackIngest(scenario.origin, table, allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s,
+                         feed_clock=clock if isinstance(clock, FeedClock) else None)
     options = DaemonOptions(
         takeoff=takeoff,
         verify=d.verify_uploads,

@@ -1,7 +1,8 @@
 """Terminal output of the running ground station (part of the CLI layer).
 
 On a terminal: a live rich table per vehicle (link, mode, position, assigned
-group, distance to its circle, last upload) with log lines scrolling above it.
+group, distance to its circle, last upload) and the current plan warnings
+under it, with log lines scrolling above it.
 Otherwise: plain log lines on stderr, or JSON lines with ``--json-log`` (one
 object per line: ``t``, ``level``, ``logger``, ``message`` and the event's
 fields).
@@ -9,20 +10,36 @@ fields).
 
 from __future__ import annotations
 
-__all__ = ["JsonLogFormatter", "setup_logging", "status_table"]
+__all__ = ["JsonLogFormatter", "make_console", "setup_logging", "status_table"]
 
 import json
 import logging
+import os
 import sys
 import time
 from collections.abc import Sequence
 
-from rich.console import Console
+from rich.console import Console, Group, RenderableType
 from rich.logging import RichHandler
 from rich.table import Table
+from rich.text import Text
 
 from .daemon import VehicleStatus
-from .planning.layout import SHARED_GROUP
+from .text import group_label, num, nums
+
+
+_PIPE_WIDTH = 120  # columns of tables written to a file or a pipe (rich would wrap them at 80)
+
+
+def make_console(*, stderr: bool = False) -> Console:
+    """A rich console on stdout or stderr; written to a file or a pipe, tables are not wrapped at 80 columns.
+
+    ``COLUMNS`` in the environment still sets the width, as rich honours it.
+    """
+    stream = sys.stderr if stderr else sys.stdout
+    if stream.isatty() or "COLUMNS" in os.environ:
+        return Console(stderr=stderr)
+    return Console(stderr=stderr, width=_PIPE_WIDTH)
 
 
 class JsonLogFormatter(logging.Formatter):
@@ -41,6 +58,14 @@ class JsonLogFormatter(logging.Formatter):
         return json.dumps(doc, default=str)
 
 
+class _SourceFormatter(logging.Formatter):
+    """The message, marked ``SITL`` when the built-in simulator (in ``demo``) logged it."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return f"SITL {text}" if record.name == "sitl" or record.name.startswith("sitl.") else text
+
+
 def setup_logging(*, json_lines: bool, console: Console | None, verbose: int = 0) -> None:
     """Route the project's logs: rich above a live table, JSON lines, or plain text."""
     root = logging.getLogger()
@@ -52,6 +77,7 @@ def setup_logging(*, json_lines: bool, console: Console | None, verbose: int = 0
         handler.setFormatter(JsonLogFormatter())
     elif console is not None:
         handler = RichHandler(console=console, show_path=False, rich_tracebacks=False)
+        handler.setFormatter(_SourceFormatter())
     else:
         handler = logging.StreamHandler(sys.stderr)
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
@@ -62,16 +88,48 @@ def setup_logging(*, json_lines: bool, console: Console | None, verbose: int = 0
     logging.Formatter.converter = time.gmtime
 
 
-def status_table(rows: Sequence[VehicleStatus], *, tracks: int, plans: int, title: str = "gcs-planner") -> Table:
-    """The live per-vehicle table."""
+def status_table(
+    rows: Sequence[VehicleStatus],
+    *,
+    tracks: int,
+    plans: int,
+    title: str = "gcs-planner",
+    warnings: Sequence[str] = (),
+    max_warnings: int = 5,
+    footer: str | None = None,
+) -> RenderableType:
+    """The live per-vehicle table, the current plan warnings under it, and an optional footer line.
+
+    Parameters
+    ----------
+    rows : sequence of VehicleStatus
+    tracks, plans : int
+        Shown in the title.
+    warnings : sequence of str
+        The warnings of the latest plan (``Daemon.current_warnings()``, newest first): their count
+        and the first ``max_warnings`` are shown under the table.
+    footer : str, optional
+        One more line under everything (``demo``: simulated time, visible fraction).
+    """
     table = Table(title=f"{title}: {len(rows)} vehicle(s), {tracks} tracks, {plans} plan(s)", title_justify="left")
-    for col in ("sysid", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload"):
-        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot") else "right")
+    for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload"):
+        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group") else "right")
     for r in rows:
         state = "LOST" if r.lost else ("armed" if r.armed else "disarmed")
         if not r.planned:
             state += " (not fixed wing: ignored)"
-        pos = f"{r.position_m[0]:.0f}, {r.position_m[1]:.0f}, {r.position_m[2]:.0f}" if r.position_m else "no fix"
-        dist = f"{r.circle_distance_m:+.0f}" if r.circle_distance_m is not None else "-"
-        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, "-" if r.group is None else ("shared" if r.group == SHARED_GROUP else str(r.group)), dist, r.last_upload or "-")
-    return table
+        pos = nums(r.position_m) if r.position_m else "no fix"
+        dist = num(r.circle_distance_m, "+.0f") if r.circle_distance_m is not None else "-"
+        group = "-" if r.group is None else group_label(r.group)
+        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, group, dist, r.last_upload or "-")
+    parts: list[RenderableType] = [table]
+    if warnings:
+        lines = Text(f"{len(warnings)} plan warning(s):", style="bold yellow")
+        for w in list(warnings)[:max_warnings]:
+            lines.append(f"\n  {w}", style="yellow")
+        if len(warnings) > max_warnings:
+            lines.append(f"\n  ... and {len(warnings) - max_warnings} more (in the log)", style="yellow")
+        parts.append(lines)
+    if footer:
+        parts.append(Text(footer))
+    return Group(*parts)

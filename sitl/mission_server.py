@@ -73,7 +73,7 @@ class MissionServer:
     ready : callable() -> bool
         False before the GPS fix: uploads are refused with NO_SPACE.
     log_prefix : str
-        Prefixed to log lines (``sysid 2``).
+        Prefixed to log lines (``sys 2``).
     request_int : bool
         Request items with MISSION_REQUEST_INT instead of ArduPlane's MISSION_REQUEST.
     max_items : int

@@ -84,6 +84,7 @@ def flown(tmp_path_factory: pytest.TempPathFactory):
     return scenario, sim, daemon, feed, tlog
 
 
+@pytest.mark.slow
 def test_plans_uploads_and_flies_every_aircraft(flown) -> None:
     scenario, sim, daemon, _, _ = flown
     assert daemon.plans >= 1
@@ -177,6 +178,7 @@ def test_aircraft_on_the_ground_are_left_alone_without_takeoff() -> None:
     assert not truth.armed.any() and (truth.aircraft_xyz_m[:, 2] < 5).all()
 
 
+@pytest.mark.slow
 def test_takeoff_arms_and_climbs_into_the_mission() -> None:
     scenario, sim, daemon, _, _ = _rig(start="ground", takeoff=True)
     _run(sim, daemon, 20.0)
@@ -191,6 +193,7 @@ def test_takeoff_arms_and_climbs_into_the_mission() -> None:
     assert all(m == "AUTO" for m in truth.modes)
 
 
+@pytest.mark.slow
 def test_other_vehicle_types_are_listed_and_left_alone() -> None:
     _, sim, daemon, _, vehicle = _rig()
     quad = M.MAVLink(None, srcSystem=42, srcComponent=1)
@@ -218,6 +221,7 @@ def test_malformed_feed_lines_cost_nothing_else() -> None:
     assert daemon.plans >= 1 and daemon.plan_errors == 0
 
 
+@pytest.mark.slow
 def test_signed_fleet_flies_for_the_keyed_ground_station_only() -> None:
     from gcs_planner.mavlink.signing import SignatureVerifier, SigningPolicy, parse_key
 
@@ -243,6 +247,7 @@ def test_unsigned_ground_station_cannot_fly_a_signed_fleet() -> None:
     assert all(m != "AUTO" for m in sim.truth().modes)
 
 
+@pytest.mark.slow
 def test_rebooted_aircraft_gets_its_mission_again() -> None:
     """The aircraft restart: a fresh simulation (boot time from zero, no mission) on the same link."""
     scenario, sim, daemon, feed, vehicle = _rig(regroup_period_s=1000.0)
@@ -259,3 +264,60 @@ def test_rebooted_aircraft_gets_its_mission_again() -> None:
         assert rec.telemetry.reboots == 1
         assert rec.job is not jobs[sysid] and rec.last_upload.startswith("ok"), "uploaded again after the reboot"
     assert all(m == "AUTO" for m in rebooted.truth().modes)
+
+
+def _run_plans(sim: Simulation, daemon: Daemon, plans: int, limit_s: float = 120.0) -> None:
+    end = sim.now_s + limit_s
+    while daemon.plans < plans and sim.now_s < end:
+        _run(sim, daemon, 0.5)
+    assert daemon.plans >= plans
+
+
+@pytest.mark.slow
+def test_geofence_clipping_is_logged_once_while_it_persists_and_again_when_it_returns(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from gcs_planner.daemon import warning_key
+    from gcs_planner.planning.geofence import Geofence
+
+    scenario, sim, daemon, _, _ = _rig(regroup_period_s=10.0)
+    # the bare area as the fence: every radius-200 circle must move to fit the 500 m wide area
+    fence = Geofence.from_area(scenario.area, grow_m=0.0, alt_min_m=30.0, alt_max_m=120.0, margin_m=10.0)
+    fenced, open_sky = replace(daemon.scenario, geofence=fence), daemon.scenario
+    seen: list[set[str]] = []  # the warning keys of every plan
+
+    def plans(n: int) -> None:
+        while daemon.plans < n:
+            before = daemon.plans
+            _run_plans(sim, daemon, before + 1)
+            seen.append({warning_key(w) for w in daemon.plan.warnings})
+
+    caplog.set_level(logging.INFO, logger="gcs_planner.daemon")
+    daemon.scenario = fenced
+    plans(3)
+    phase1 = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_warning"]
+    clip = "group 0: loiter circle of group 0 moved # m from (#) to (#) m to stay inside the geofence"
+    assert all(clip in keys for keys in seen), "the clipping persists over the three fenced plans"
+    clip_records = [r for r in phase1 if warning_key(r.fields["warning"]) == clip]
+    assert len(clip_records) == 1 and clip_records[0].levelno == logging.WARNING  # once, not once per plan
+    assert clip_records[0].getMessage().startswith("plan 1: group 0: loiter circle of group 0 moved ")
+    keys1 = [warning_key(r.fields["warning"]) for r in phase1]
+    assert len(keys1) == len(set(keys1)), "no warning is repeated while it persists"
+    assert any("dropped" in r.fields["warning"] for r in phase1)  # waypoints outside the fence dropped: WARNING too
+    assert daemon.active_warnings.get(clip, "").startswith("group 0: loiter circle of group 0 moved")  # the live status
+
+    caplog.clear()
+    daemon.scenario = open_sky
+    plans(5)
+    assert clip not in seen[-1]
+    cleared = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_warning_cleared"]
+    assert [r.levelno for r in cleared if warning_key(r.fields["warning"]) == clip] == [logging.INFO]
+    assert clip not in daemon.active_warnings
+
+    caplog.clear()
+    daemon.scenario = fenced
+    plans(6)
+    assert clip in seen[-1]
+    again = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_warning"
+             and warning_key(r.fields["warning"]) == clip]
+    assert len(again) == 1 and again[0].levelno == logging.WARNING and again[0].getMessage().startswith("plan 6: ")

@@ -32,11 +32,13 @@ import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import LinkError
 from ..geo import geodetic_to_enu
+from ..hostport import parse_host_port
 from ..model import Origin
 from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, parse_line, split_lines
 from .table import TrackReport, TrackTable
@@ -239,10 +241,11 @@ def _peek_time(line: bytes) -> float | None:
 
 
 def _hostport(spec: str, rest: str) -> tuple[str, int]:
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise LinkError(f"--tracks {spec}: expected SCHEME:HOST:PORT")
-    return (host.strip("[]") or "127.0.0.1"), int(port)
+    scheme = spec.partition(":")[0]
+    return parse_host_port(
+        rest, spec=f"--tracks {spec}", form=f"{scheme}:HOST:PORT", default_host="127.0.0.1",
+        allow_any_port=scheme in ("udp", "udpin", "tcpin"),  # listening sockets: port 0 picks a free one
+    )
 
 
 def open_track_source(spec: str, *, max_datagram_bytes: int = 65_507, max_line_bytes: int = MAX_LINE_BYTES) -> TrackSource:
@@ -280,6 +283,10 @@ class TrackIngest:
         Most lines accepted per second (token bucket, burst of one second).
     log_every_s : float
         Rate limit of the malformed-line log.
+    feed_clock : object with ``observe(t_s) -> float``, optional
+        The daemon's clock when it follows the feed (``--clock feed``): every
+        valid record's ``t_s`` advances it, and detections are stamped with
+        the daemon time of their own ``t_s`` instead of the time they arrived.
     """
 
     def __init__(
@@ -290,8 +297,10 @@ class TrackIngest:
         allow: Sequence[str] | None = None,
         rate_limit_lines_s: float = 20_000.0,
         log_every_s: float = 10.0,
+        feed_clock: Any = None,
     ) -> None:
         self.origin = origin
+        self.feed_clock = feed_clock
         self.table = table
         self.stats = FeedStats()
         self.rate = rate_limit_lines_s
@@ -335,6 +344,7 @@ class TrackIngest:
             except TrackFormatError as exc:
                 self._malformed(str(exc), now_s)
                 continue
+            stamp = now_s if self.feed_clock is None else float(self.feed_clock.observe(rec.t_s))
             if isinstance(rec, ScanEnd):
                 self.stats.scans += 1
                 self.last_scan_t_s = rec.t_s
@@ -344,7 +354,7 @@ class TrackIngest:
             lat.append(rec.lat_deg)
             lon.append(rec.lon_deg)
             reports.append(
-                TrackReport(t_s=now_s, track_id=rec.track_id, position_m=(0.0, 0.0), velocity_m_s=(rec.ve_m_s, rec.vn_m_s))
+                TrackReport(t_s=stamp, track_id=rec.track_id, position_m=(0.0, 0.0), velocity_m_s=(rec.ve_m_s, rec.vn_m_s))
             )
         if reports:
             e, n, _ = geodetic_to_enu(lat, lon, [0.0] * len(lat), lat0_deg=self.origin.lat_deg, lon0_deg=self.origin.lon_deg, alt0_m=self.origin.alt_m)

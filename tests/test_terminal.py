@@ -1,0 +1,42 @@
+"""The live status table: group names, no negative zero, the plan warnings under it."""
+
+from __future__ import annotations
+
+from rich.console import Console
+
+from gcs_planner.daemon import VehicleStatus
+from gcs_planner.planning.layout import NO_TARGETS_GROUP, SHARED_GROUP
+from gcs_planner.terminal import status_table
+
+
+def _row(sysid: int, group: int | None, pos: tuple[float, float, float], dist: float | None) -> VehicleStatus:
+    return VehicleStatus(sysid=sysid, link=0, flavour="ardupilot", mode="AUTO", armed=True, lost=False, planned=True,
+                         position_m=pos, group=group, circle_distance_m=dist, last_upload="ok 120 ms verified")
+
+
+def _render(renderable) -> str:
+    console = Console(width=160, record=True, color_system=None)
+    console.print(renderable)
+    return console.export_text()
+
+
+def test_table_names_the_shared_and_idle_circles_and_never_prints_minus_zero() -> None:
+    rows = [_row(1, SHARED_GROUP, (-0.3, 12.0, 100.0), -0.4), _row(2, NO_TARGETS_GROUP, (5.0, -0.2, 99.6), 3.0), _row(3, 2, (1, 2, 3), None)]
+    text = _render(status_table(rows, tracks=201, plans=4))
+    lines = {ln.split("│")[1].strip(): ln for ln in text.splitlines() if ln.count("│") > 5}
+    assert "shared" in lines["1"] and "-2" not in lines["1"]
+    assert "idle" in lines["2"] and "-1" not in lines["2"]
+    assert "0, 12, 100" in lines["1"] and "+0" in lines["1"]
+    assert "-0" not in text
+    assert "201 tracks, 4 plan(s)" in text
+    assert "plan warning" not in text  # no panel without warnings
+
+
+def test_warnings_panel_shows_the_count_and_the_first_few() -> None:
+    warnings = [f"vehicle {k}: dropped 2 transition waypoint(s) outside the geofence" for k in range(1, 8)]
+    text = _render(status_table([_row(1, 0, (0, 0, 100), 0)], tracks=10, plans=2, warnings=warnings, max_warnings=3,
+                                footer="simulated 1:00 / 2:00"))
+    assert "7 plan warning(s):" in text
+    assert "vehicle 1: dropped" in text and "vehicle 3: dropped" in text and "vehicle 4: dropped" not in text
+    assert "... and 4 more (in the log)" in text
+    assert text.rstrip().endswith("simulated 1:00 / 2:00")
