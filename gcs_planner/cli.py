@@ -26,6 +26,7 @@ from rich.live import Live
 from rich.table import Table
 
 from . import __version__
+from .cli_args import OneLineParser, bounded_int, positive_float, seed
 from .config import load_scenario
 from .errors import GcsPlannerError
 from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, write_wpl_files
@@ -33,8 +34,9 @@ from .model import Plan, Scenario
 from .plan_json import plan_to_json
 from .planning.layout import SHARED_GROUP
 from .planning.pipeline import build_plan
-from .runtime import build_daemon
-from .terminal import setup_logging, status_table
+from .runtime import build_daemon, make_clock
+from .terminal import make_console, setup_logging, status_table
+from .text import group_label, num, nums
 
 _DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
 
@@ -71,14 +73,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     )
     doc = plan_to_json(plan, scenario)
     to_stdout = args.json == "-"
-    console = Console(stderr=to_stdout)
+    console = make_console(stderr=to_stdout)
     for w in doc["warnings"]:
         console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
     if args.json:
         _write_json(doc, args.json)
     written = _exports(args, scenario, plan)
-    if not to_stdout:
-        _print_plan_summary(console, doc, args.json)
+    _print_plan_summary(console, doc, None if to_stdout else args.json)  # on stderr with --json -
     for path in written:
         console.print(f"wrote {path}", highlight=False)
     return EXIT_OK
@@ -96,7 +97,9 @@ def _exports(args: argparse.Namespace, scenario: Scenario, plan: Plan) -> list[P
             doc = scene_geojson(scenario, plan.tracks, plan.grouping, plan.circles, plan.transitions)
             written.append(write_geojson(args.geojson, doc))
         if args.plot:
-            written.append(plot_scene(args.plot, scenario, plan.tracks, plan.grouping, plan.circles, plan.transitions))
+            assigned = plan.assignment.assignments if plan.assignment is not None else None
+            written.append(plot_scene(args.plot, scenario, plan.tracks, plan.grouping, plan.circles, plan.transitions,
+                                      assignments=assigned))
     except OSError as exc:
         raise _CliError(f"{exc.filename or ''}: cannot write: {exc.strerror or exc}") from None
     return written
@@ -125,10 +128,10 @@ def _print_plan_summary(console: Console, doc: dict[str, Any], json_path: str | 
         c = None if (shared and gid >= 0) else circles.get(gid)
         vs = vehicles.get(gid, [])
         table.add_row(
-            str(gid) if gid >= 0 else ("shared" if gid == SHARED_GROUP else "(none)"),
+            group_label(gid),
             str(grp["size"]) if grp else (str(t["inside"]) if gid == SHARED_GROUP else "0"),
-            f"{grp['centroid_m'][0]:.1f}, {grp['centroid_m'][1]:.1f}" if grp else "-",
-            f"{c['center_m'][0]:.1f}, {c['center_m'][1]:.1f}, {c['radius_m']:.0f} {c['direction']}" if c else "-",
+            nums(grp["centroid_m"], ".1f") if grp else "-",
+            f"{nums(c['center_m'], '.1f')}, {num(c['radius_m'])} {c['direction']}" if c else "-",
             f"{c['visibility']:.3f}" if c else "-",
             f"{c['visibility_centroid']:.3f}" if c else "-",
             ", ".join(vs) or "-",
@@ -148,19 +151,25 @@ def _add_run_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="CONN", required=required,
                    help="MAVLink link: udp:HOST:PORT (listen), udpin:, udpout:, tcp:HOST:PORT, tcpin:, or a serial "
                    "device /dev/ttyUSB0,57600; repeat for one link per aircraft")
-    p.add_argument("--tracks", metavar="SRC", help="GMTI feed: udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or file:recorded.jsonl")
+    p.add_argument("--tracks", metavar="SRC", help="GMTI feed: udpin:HOST:PORT (e.g. udpin:127.0.0.1:4607), tcp:HOST:PORT, tcpin:HOST:PORT or file:recorded.jsonl")
     p.add_argument("--config", metavar="CONFIG.yaml", help="mission config (city, airframe, camera, planner)")
     p.add_argument("--takeoff", action="store_true", help="arm aircraft found on the ground and take off (default: leave them alone)")
     p.add_argument("--plan-out", metavar="DIR", help="write every plan's JSON into DIR")
     p.add_argument("--tlog", metavar="FILE", help="record all MAVLink traffic as a telemetry log (MAVProxy, Mission Planner)")
     p.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr instead of the live table")
-    p.add_argument("--sysid", type=int, help="our MAVLink system id (default link.sysid, 255)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--sysid", type=bounded_int(1, 255), help="our MAVLink system id, 1-255 (default link.sysid, 255)")
+    p.add_argument("--duration", type=positive_float(), metavar="S", help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--clock", choices=("wall", "feed"), default=None,
+                   help="the clock of plans and track ages: wall time (default) or the track feed's record times "
+                   "(follows a simulator exactly, at whatever speed it runs)")
+    p.add_argument("--speedup", type=positive_float(), metavar="K", default=None,
+                   help="the planning clock runs K times wall time (for a simulator run with --speedup K); with "
+                   "--clock feed, its rate between feed records (default 1)")
     p.add_argument("-v", "--verbose", action="count", default=0)
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="gcs-planner",
         description="MAVLink ground-control mission planner: fixed-wing UAVs loitering for maximum "
         "visibility of moving ground targets in a city.",
@@ -171,7 +180,7 @@ def _build_parser() -> argparse.ArgumentParser:
     plan = sub.add_parser("plan", help="run the planning pipeline once on a config and write the plan")
     plan.add_argument("config", metavar="CONFIG.yaml", help="mission config (see README, 'Config format')")
     plan.add_argument("--json", metavar="OUT.json", help="write the plan as JSON ('-' for stdout)")
-    plan.add_argument("--seed", type=int, help="seed of the planner's randomness (default: planner.seed)")
+    plan.add_argument("--seed", type=seed, help="seed of the planner's randomness, >= 0 (default: planner.seed)")
     plan.add_argument("--qgc-plan", metavar="DIR", help="write one QGroundControl .plan file per vehicle into DIR")
     plan.add_argument("--wpl", metavar="DIR", help="write one 'QGC WPL 110' waypoint file per vehicle into DIR")
     plan.add_argument("--geojson", metavar="FILE", help="write buildings, targets, groups, circles and paths as GeoJSON")
@@ -184,8 +193,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="the whole loop on this machine: built-in SITL + the ground station")
     demo.add_argument("--config", default=str(_DEFAULT_CONFIG), metavar="CONFIG.yaml", help="default: configs/paper.yaml")
-    demo.add_argument("--minutes", type=float, default=10.0, help="simulated minutes (default 10)")
-    demo.add_argument("--speedup", type=float, default=20.0, help="simulated seconds per wall second (default 20)")
+    demo.add_argument("--minutes", type=positive_float(), default=10.0, help="simulated minutes (default 10)")
+    demo.add_argument("--speedup", type=positive_float(), default=20.0, help="simulated seconds per wall second (default 20)")
     demo.add_argument("--out", default="demo-out", metavar="DIR", help="summary, plot and plans (default ./demo-out)")
     demo.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr")
     demo.add_argument("-v", "--verbose", action="count", default=0)
@@ -243,9 +252,13 @@ def _stop_flag() -> tuple[threading.Event, Callable[[], None]]:
 def _cmd_run(args: argparse.Namespace) -> int:
     if not args.config:
         raise _CliError("--config CONFIG.yaml is required (the city, airframe, camera and planner settings)")
+    speedup = 1.0 if args.speedup is None else args.speedup
+    clock_kind = args.clock or "wall"
+    if clock_kind == "feed" and not args.tracks:
+        raise _CliError("--clock feed needs a track feed (--tracks)")
     scenario = load_scenario(args.config)
     live = sys.stdout.isatty() and not args.json_log
-    console = Console() if live else None
+    console = make_console() if live else None
     setup_logging(json_lines=args.json_log, console=console, verbose=args.verbose)
     daemon = build_daemon(
         scenario,
@@ -255,24 +268,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         plan_out=args.plan_out,
         tlog=args.tlog,
         sysid=args.sysid,
+        clock=make_clock(clock_kind, speedup=speedup),
     )
     stop, restore = _stop_flag()
     end = time.monotonic() + args.duration if args.duration else math.inf
     log = logging.getLogger("gcs_planner.daemon")
-    log.info("ground station up: %d link(s), tracks from %s", len(daemon.fleet.links), args.tracks or "nowhere")
+    log.info("ground station up: %d link(s), %s, clock: %s", len(daemon.fleet.links),
+             f"tracks from {args.tracks}" if args.tracks else "no track feed (--tracks): planning for no targets",
+             {"wall": "wall time", "feed": "the track feed's times"}[clock_kind] + (f" x{speedup:g}" if speedup != 1 else ""))
     try:
         if console is not None:
             with Live(console=console, refresh_per_second=2, transient=False) as view:
                 def show() -> None:
-                    view.update(status_table(daemon.status(), tracks=len(daemon.table), plans=daemon.plans))
+                    view.update(status_table(daemon.status(), tracks=len(daemon.table), plans=daemon.plans,
+                                             warnings=daemon.current_warnings()))
 
                 daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(0.5, show))
         else:
             def log_status() -> None:
                 for r in daemon.status():
                     log.info("sys %d %s %s %s group %s last upload: %s", r.sysid, r.mode, "LOST" if r.lost else "ok",
-                             "no fix" if r.position_m is None else f"{r.position_m[0]:.0f},{r.position_m[1]:.0f},{r.position_m[2]:.0f}",
-                             r.group, r.last_upload or "-",
+                             "no fix" if r.position_m is None else nums(r.position_m, sep=","),
+                             "-" if r.group is None else group_label(r.group), r.last_upload or "-",
                              extra={"fields": {"event": "status", "sysid": r.sysid, "mode": r.mode, "lost": r.lost,
                                                "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload}})
 
@@ -300,16 +317,42 @@ def _every(period_s: float, fn: Callable[[], None]) -> Callable[[], None]:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo  # noqa: PLC0415  (starts the SITL: only needed here)
+    from .demo import DemoProgress, run_demo  # noqa: PLC0415  (starts the SITL: only needed here)
 
     if not args.minutes > 0 or not args.speedup > 0:
         raise _CliError("--minutes and --speedup must be positive")
-    scenario = load_scenario(args.config)
-    console = Console()
-    setup_logging(json_lines=args.json_log, console=None if args.json_log else console, verbose=args.verbose)
+    scenario = load_scenario(args.config, require_vehicles=True)  # the SITL never invents an aircraft
+    live = sys.stdout.isatty() and not args.json_log
+    console = make_console()
+    setup_logging(json_lines=args.json_log, console=console if live else None, verbose=args.verbose)
+    log = logging.getLogger("gcs_planner.demo")
     stop, restore = _stop_flag()
+    view: Live | None = None
+    next_minute = [60.0]
+    last_draw = [-math.inf]
+
+    def progress(p: DemoProgress) -> None:
+        line = _demo_progress_line(p, args.speedup)
+        if view is not None:
+            now = time.monotonic()
+            if now - last_draw[0] >= 0.25 or p.sim_s >= p.total_s - 1.0:
+                last_draw[0] = now
+                view.update(status_table(p.vehicles, tracks=p.tracks, plans=p.plans, title="gcs-planner demo",
+                                         warnings=p.warnings, footer=line))
+        elif p.sim_s >= next_minute[0]:
+            next_minute[0] = 60.0 * (p.sim_s // 60.0 + 1.0)
+            log.info("%s", line, extra={"fields": {
+                "event": "progress", "sim_s": p.sim_s, "total_s": p.total_s, "visible_now": p.visible_now,
+                "visible_mean": p.visible_mean, "plans": p.plans, "uploads": p.uploads, "tracks": p.tracks}})
+
     try:
-        result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out), should_stop=stop.is_set)
+        if live:
+            with Live(console=console, refresh_per_second=4, transient=False) as view:
+                result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
+                                  should_stop=stop.is_set, on_progress=progress)
+        else:
+            result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
+                              should_stop=stop.is_set, on_progress=progress)
     finally:
         restore()
     console.print(f"[bold]demo[/bold]: {result.sim_s / 60:.1f} simulated minutes in {result.wall_s:.0f} s, "
@@ -317,14 +360,30 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     console.print(f"visible fraction (ground truth, camera model): mean {100 * result.mean_visible:.1f}%, "
                   f"lowest {100 * result.min_visible:.1f}%, last minute {100 * result.last_minute_visible:.1f}%", highlight=False)
     table = Table(show_header=True, header_style="bold")
-    for col in ("sysid", "path flown (km)", "final mode", "final E, N (m)", "distance to circle (m)"):
+    for col in ("sys", "path flown (km)", "final mode", "final E, N (m)", "distance to circle (m)"):
         table.add_column(col, justify="right")
     for v in result.vehicles:
-        table.add_row(str(v.sysid), f"{v.path_km:.1f}", v.mode, f"{v.final_m[0]:.0f}, {v.final_m[1]:.0f}",
-                      "-" if v.circle_distance_m is None else f"{v.circle_distance_m:+.0f}")
+        table.add_row(str(v.sysid), f"{v.path_km:.1f}", v.mode, nums(v.final_m),
+                      "-" if v.circle_distance_m is None else num(v.circle_distance_m, "+.0f"))
     console.print(table)
     console.print(f"wrote {result.plot} and {result.summary}", highlight=False)
     return EXIT_OK
+
+
+def _clock_text(t_s: float) -> str:
+    """``m:ss`` (``h:mm:ss`` from an hour)."""
+    t = int(max(t_s, 0.0))
+    h, rem = divmod(t, 3600)
+    return f"{h}:{rem // 60:02d}:{rem % 60:02d}" if h else f"{rem // 60}:{rem % 60:02d}"
+
+
+def _demo_progress_line(p: Any, speedup: float) -> str:
+    """The demo's progress: simulated time, the visible fraction so far, plans and uploads."""
+    vis = "visible -" if p.visible_mean is None else (
+        f"visible {100 * p.visible_mean:.1f}% so far"
+        + ("" if p.visible_now is None else f" ({100 * p.visible_now:.0f}% now)"))
+    return (f"simulated {_clock_text(p.sim_s)} / {_clock_text(p.total_s)} (x{speedup:g}, wall {_clock_text(p.wall_s)}); "
+            f"{vis}; {p.plans} plan(s), {p.uploads} upload(s)")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,12 +19,16 @@ __all__ = [
 import difflib
 import ipaddress
 import json
+import logging
 import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
+import shapely
+import shapely.geometry
+import shapely.ops
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator, model_validator
 
@@ -50,12 +54,15 @@ from .sitl_settings import SitlModel, settings_from_model
 from .planning.geofence import Geofence
 from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
+_log = logging.getLogger("gcs_planner.config")
+
 # --------------------------------------------------------------------------- schema
 
 Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PositiveReal = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
 NonNegReal = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
 Int = Annotated[int, Field(strict=True)]
+Seed = Annotated[int, Field(strict=True, ge=0)]  # numpy.random.default_rng refuses negative seeds
 Point2 = tuple[Real, Real]
 Range2 = tuple[Real, Real]
 
@@ -100,7 +107,7 @@ class RandomCityModel(_Section):
     height_m: Range2 = (5.0, 50.0)
     size_m: Range2 = (10.0, 60.0)
     street_m: NonNegReal = 8.0
-    seed: Int = 0
+    seed: Seed = 0
 
     @field_validator("height_m", "size_m")
     @classmethod
@@ -139,6 +146,13 @@ class VehicleModel(_Section):
     alt_m: PositiveReal | None = None
     autopilot: Literal["ardupilot", "px4"] | None = None
 
+    @field_validator("heading_deg")
+    @classmethod
+    def _compass(cls, v: float) -> float:
+        if not 0.0 <= v <= 360.0:  # 360 is north, as pilots say it
+            raise ValueError(f"{v:g} is outside [0, 360] (compass degrees clockwise from north)")
+        return v
+
 
 class TargetModel(_Section):
     id: Int
@@ -148,7 +162,7 @@ class TargetModel(_Section):
 
 class RandomTargetsModel(_Section):
     count: Annotated[int, Field(strict=True, ge=0, le=1_000_000)]
-    seed: Int = 0
+    seed: Seed = 0
     speed_max_m_s: NonNegReal = 20.0
     margin_m: NonNegReal = 0.0
 
@@ -245,7 +259,7 @@ class GeofenceModel(_Section):
 class PlannerModel(_Section):
     groups: Annotated[int, Field(strict=True, ge=1)]
     regroup_period_s: PositiveReal = 60.0
-    seed: Int = 0
+    seed: Seed = 0
     preset: Literal["default", "paper"] = "default"
     line_of_sight: Literal["auto", "embree", "numpy", "trimesh"] = "auto"
     grouping: GroupingModel = GroupingModel()
@@ -330,7 +344,7 @@ class _CrossFieldError(ValueError):
 # --------------------------------------------------------------------------- loading
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | Path, *, require_vehicles: bool = False) -> Scenario:
     """Read, validate and build the scenario of a config file.
 
     Parameters
@@ -338,6 +352,9 @@ def load_scenario(path: str | Path) -> Scenario:
     path : str or Path
         The YAML file; relative paths inside it (``city.geojson``, ``city.mesh``)
         are resolved against its folder.
+    require_vehicles : bool
+        An empty ``vehicles`` list is a problem (the simulators: no aircraft to
+        fly); a plan without vehicles is a legitimate preview.
 
     Returns
     -------
@@ -370,7 +387,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except yaml.YAMLError as exc:
         raise ConfigError(source, [ConfigProblem(path="", message=f"YAML error: {exc}")]) from None
     lines = _key_lines(node)
-    return scenario_from_mapping(data, source=source, base_dir=p.parent, lines=lines)
+    return scenario_from_mapping(data, source=source, base_dir=p.parent, lines=lines, require_vehicles=require_vehicles)
 
 
 def scenario_from_mapping(
@@ -379,6 +396,7 @@ def scenario_from_mapping(
     source: str = "<config>",
     base_dir: Path | None = None,
     lines: Mapping[tuple[str | int, ...], int] | None = None,
+    require_vehicles: bool = False,
 ) -> Scenario:
     """Validate an already-parsed config document and build its scenario.
 
@@ -391,6 +409,8 @@ def scenario_from_mapping(
     base_dir : Path, optional
         Folder that relative file paths in the config are resolved against.
     lines : mapping of key path to line number, optional
+    require_vehicles : bool
+        As for :func:`load_scenario`.
 
     Raises
     ------
@@ -407,6 +427,9 @@ def scenario_from_mapping(
     problems: list[ConfigProblem] = []
     warnings: list[str] = []
     _check_consistency(cfg, problems, lines)
+    if require_vehicles and not cfg.vehicles:
+        problems.append(ConfigProblem(path="vehicles", message="no aircraft to simulate: add at least one entry under vehicles",
+                                      line=_line_of(lines, ("vehicles",)) if ("vehicles",) in lines else None))
     if problems:
         raise ConfigError(source, problems)
     scenario = _build(cfg, base_dir or Path("."), problems, warnings, lines)
@@ -822,8 +845,16 @@ def _targets(cfg: ConfigModel, area: Area, buildings: list[Building], warnings: 
 def _geojson_buildings(path: Path, origin: Origin, add: Any, warn: Any) -> list[Building]:
     """Buildings of a GeoJSON FeatureCollection (lon/lat through the origin).
 
-    Features that are not polygons (points of interest, roads) are skipped with
-    a warning; a polygon with an unusable height or geometry is an error.
+    A feature is a building when its ``kind`` property is ``"building"`` or
+    absent (third-party GeoJSON); the other layers of ``gcs-planner plan
+    --geojson`` (``kind`` target, centroid, circle, ...) are skipped and counted
+    in one INFO line.  A building is a Polygon or MultiPolygon (read with
+    :func:`shapely.geometry.shape`) with a positive ``height`` property in
+    metres (``height_m`` when there is no ``height``).  Holes are kept: a
+    polygon with holes (a courtyard) becomes hole-free pieces, cut through each
+    hole, that cover the same ground.  Features that are not polygons (points
+    of interest, roads) are skipped with one warning; a polygon with an
+    unusable height or geometry is an error.
     """
     loc: tuple[str | int, ...] = ("city", "geojson")
     try:
@@ -841,37 +872,52 @@ def _geojson_buildings(path: Path, origin: Origin, add: Any, warn: Any) -> list[
     out: list[Building] = []
     skipped: list[str] = []
     not_polygons = 0
+    other_kinds: dict[str, int] = {}
     for i, feat in enumerate(features):
         where = f"features[{i}]"
         geom = feat.get("geometry") if isinstance(feat, dict) else None
-        props = (feat.get("properties") or {}) if isinstance(feat, dict) else {}
-        height = props.get("height") if isinstance(props, dict) else None
+        props = feat.get("properties") if isinstance(feat, dict) else None
+        props = props if isinstance(props, dict) else {}
+        kind = props.get("kind")
+        if kind is not None and kind != "building":
+            name = kind if isinstance(kind, str) else _describe(kind)
+            other_kinds[name] = other_kinds.get(name, 0) + 1
+            continue
         if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "MultiPolygon"):
             not_polygons += 1
             continue
+        height = props.get("height", props.get("height_m"))
         if isinstance(height, bool) or not isinstance(height, (int, float)) or not math.isfinite(height) or height <= 0:
             skipped.append(f"{where}: properties.height must be a positive number, got {_describe(height)}")
             continue
-        polys = [geom.get("coordinates")] if geom["type"] == "Polygon" else (geom.get("coordinates") or [])
+        try:
+            shp = shapely.geometry.shape(geom)
+            if not np.isfinite(shapely.get_coordinates(shp)).all():
+                raise ValueError("non-finite coordinates")
+        except (TypeError, ValueError, IndexError, KeyError, AttributeError, shapely.errors.ShapelyError) as exc:
+            skipped.append(f"{where}: unusable coordinates ({exc})")
+            continue
+        polys = list(shp.geoms) if isinstance(shp, shapely.geometry.MultiPolygon) else [shp]
         for j, poly in enumerate(polys):
-            try:
-                ring = np.asarray(poly[0], dtype=float)[:, :2]
-                if not np.isfinite(ring).all():
-                    raise ValueError("non-finite coordinates")
-                e, n, _ = geodetic_to_enu(
-                    ring[:, 1], ring[:, 0], np.zeros(len(ring)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m
-                )
-            except (TypeError, ValueError, IndexError) as exc:
-                skipped.append(f"{where}: unusable coordinates ({exc})")
+            name = f"geojson {where}" + (f"[{j}]" if len(polys) > 1 else "")
+            if poly.is_empty:
+                skipped.append(f"{name.removeprefix('geojson ')}: empty polygon")
                 continue
-            fp = np.stack([e, n], axis=1)
-            if len(fp) > 1 and np.allclose(fp[0], fp[-1]):
-                fp = fp[:-1]
-            problem = footprint_problem(fp)
-            if problem:
-                skipped.append(f"{where}: footprint {problem}")
-                continue
-            out.append(Building(footprint_m=fp, height_m=float(height), name=f"geojson {where}" + (f"[{j}]" if len(polys) > 1 else "")))
+            enu = shapely.transform(poly, lambda lonlat: _lonlat_to_enu(lonlat, origin))
+            pieces = _hole_free(enu)
+            for k, piece in enumerate(pieces):
+                fp = np.asarray(piece.exterior.coords, dtype=float)[:, :2]
+                if len(fp) > 1 and np.allclose(fp[0], fp[-1]):
+                    fp = fp[:-1]
+                problem = footprint_problem(fp)
+                if problem:
+                    skipped.append(f"{name.removeprefix('geojson ')}: footprint {problem}")
+                    continue
+                part = f" part {k + 1}/{len(pieces)}" if len(pieces) > 1 else ""
+                out.append(Building(footprint_m=fp, height_m=float(height), name=name + part))
+    if other_kinds:
+        counts = ", ".join(f"{n} {k}" for k, n in sorted(other_kinds.items()))
+        _log.info("%s: skipped %d feature(s) that are not buildings (kind: %s)", path, sum(other_kinds.values()), counts)
     if not_polygons:
         warn(f"{path}: skipped {not_polygons} feature(s) that are not a Polygon or MultiPolygon")
     if skipped:
@@ -879,3 +925,30 @@ def _geojson_buildings(path: Path, origin: Origin, add: Any, warn: Any) -> list[
     elif not out:
         add(loc, f"{path}: no usable Polygon or MultiPolygon feature")
     return out
+
+
+def _lonlat_to_enu(lonlat: np.ndarray, origin: Origin) -> np.ndarray:
+    """(n, 2) ``[lon, lat]`` degrees to (n, 2) ENU m about the origin."""
+    e, n, _ = geodetic_to_enu(
+        lonlat[:, 1], lonlat[:, 0], np.zeros(len(lonlat)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m
+    )
+    return np.column_stack([e, n])
+
+
+def _hole_free(poly: shapely.geometry.Polygon) -> list[shapely.geometry.Polygon]:
+    """Hole-free polygons covering ``poly``: cut north-south through a point of each hole in turn."""
+    todo, out = [poly], []
+    while todo:
+        p = todo.pop()
+        if not p.interiors:
+            out.append(p)
+            continue
+        x = shapely.geometry.Polygon(p.interiors[0]).representative_point().x
+        _, y0, _, y1 = p.bounds
+        parts = [q for q in shapely.ops.split(p, shapely.geometry.LineString([(x, y0 - 1.0), (x, y1 + 1.0)])).geoms
+                 if isinstance(q, shapely.geometry.Polygon) and not q.is_empty]
+        if len(parts) < 2:  # a cut that did not divide it (cannot happen through a hole's interior point)
+            out.append(shapely.geometry.Polygon(p.exterior))
+            continue
+        todo.extend(parts)
+    return sorted(out, key=lambda q: (q.bounds[0], q.bounds[1]))

@@ -72,7 +72,7 @@ def plan_to_json(plan: Plan, scenario: Scenario) -> dict[str, Any]:
                 "visibility_centroid": round(float(c.visibility_centroid), 6),
                 "visibility_paper": None if c.visibility_paper is None else round(float(c.visibility_paper), 6),
                 "center_paper_m": None if c.center_paper_m is None else [round(float(v), 3) for v in c.center_paper_m],
-                "mean_slant_range_m": round(float(c.mean_slant_range_m), 3),
+                "mean_slant_range_m": round(float(c.mean_slant_range_m), 3) if np.isfinite(c.mean_slant_range_m) else None,
                 "aim_m": [round(float(v), 3) for v in c.aim_m],
                 "targets": int(c.n_targets),
             }

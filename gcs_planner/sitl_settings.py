@@ -81,7 +81,7 @@ class SitlModel(_Section):
     initial_mode: ModeName | None = None
     gps_fix_delay_s: _NonNeg = 0.0
     mission_request_int: StrictBool = False
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0)] = 0  # numpy.random.default_rng refuses negative seeds
     wind: WindModel = WindModel()
     targets: TargetsModel = TargetsModel()
     gmti: GmtiModel = GmtiModel()

@@ -1,6 +1,6 @@
 """``gcs-sitl``: run the built-in fixed-wing SITL.
 
-    gcs-sitl CONFIG.yaml --out udp:127.0.0.1:14550 --tracks-out udp:127.0.0.1:5005
+    gcs-sitl CONFIG.yaml --out udp:127.0.0.1:14550 --tracks-out udp:127.0.0.1:4607
              [--listen udpin:0.0.0.0:14560] [--listen tcpin:0.0.0.0:5760]
              [--layout per-vehicle|shared] [--speedup 10] [--vehicles N]
              [--signing-key FILE]
@@ -21,31 +21,33 @@ __all__ = ["build_parser", "main"]
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 
-from gcs_planner.errors import GcsPlannerError
+from gcs_planner.cli_args import OneLineParser, bounded_int, positive_float, seed
+from gcs_planner.errors import ConfigError, GcsPlannerError
 from gcs_planner.sitl_settings import SitlSettings
 
 _log = logging.getLogger("gcs-sitl")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gcs-sitl", description="Built-in fixed-wing SITL speaking MAVLink like ArduPlane.")
+    p = OneLineParser(prog="gcs-sitl", description="Built-in fixed-wing SITL speaking MAVLink like ArduPlane.")
     p.add_argument("config", help="scenario YAML (vehicles, airframe, area, city, targets)")
     p.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT", help="send MAVLink to a ground station (repeatable)")
     p.add_argument("--listen", action="append", default=[], metavar="udpin:HOST:PORT|tcpin:HOST:PORT", help="listen for ground stations (repeatable)")
     p.add_argument("--layout", choices=("per-vehicle", "shared"), default="shared",
                    help="all vehicles on each port, told apart by sysid (default), or port PORT+10*i for vehicle i "
                    "(like ArduPilot's -I instances)")
-    p.add_argument("--tracks-out", action="append", default=[], metavar="udp:HOST:PORT|file:PATH", help="GMTI JSON-lines feed (repeatable)")
-    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
-    p.add_argument("--vehicles", type=int, default=None, help="number of aircraft (default: the config's)")
+    p.add_argument("--tracks-out", action="append", default=[], metavar="udp:HOST:PORT|file:PATH", help="GMTI JSON-lines feed, e.g. udp:127.0.0.1:4607 (repeatable)")
+    p.add_argument("--speedup", type=positive_float(), default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument("--vehicles", type=bounded_int(1, 254), default=None, metavar="N",
+                   help="fly the first N configured aircraft; beyond the config's count, copies of the last one, "
+                   "each 20 m further north, with the next free sysids (default: the config's aircraft)")
     p.add_argument("--start", choices=("airborne", "ground"), default=None, help="override sitl.start")
-    p.add_argument("--seed", type=int, default=None, help="override sitl.seed")
+    p.add_argument("--seed", type=seed, default=None, help="override sitl.seed (a whole number >= 0)")
     p.add_argument("--no-world", action="store_true", help="no targets, no GMTI feed")
     p.add_argument(
         "--signing-key",
@@ -64,7 +66,7 @@ def _status_rows(sim: object) -> list[str]:
     s = sim.state  # type: ignore[attr-defined]
     for i, ap in enumerate(sim.autopilots):  # type: ignore[attr-defined]
         rows.append(
-            f"sysid {sim.vehicles[i].sysid:3d}  {MODE_NAMES.get(ap.mode, ap.mode):8s} {'ARMED' if ap.armed else 'disarmed':8s} "  # type: ignore[attr-defined]
+            f"sys {sim.vehicles[i].sysid:3d}  {MODE_NAMES.get(ap.mode, ap.mode):8s} {'ARMED' if ap.armed else 'disarmed':8s} "  # type: ignore[attr-defined]
             f"x {s.x_m[i]:8.1f} y {s.y_m[i]:8.1f} alt {s.alt_m[i]:6.1f} m  air {s.airspeed_m_s[i]:5.1f} m/s  "
             f"item {ap.current}/{len(ap.items)}"
         )
@@ -74,9 +76,6 @@ def _status_rows(sim: object) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    if not (math.isfinite(args.speedup) and args.speedup > 0):
-        print("gcs-sitl: --speedup must be a positive number", file=sys.stderr)
-        return 2
     try:
         from gcs_planner.config import load_scenario
 
@@ -87,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from gcs_planner.mavlink.signing import load_key
 
         key = load_key(args.signing_key) if args.signing_key is not None else None
-        scenario = load_scenario(args.config)
+        scenario = load_scenario(args.config, require_vehicles=True)
         settings: SitlSettings = scenario.sitl
         overrides = {}
         if args.start:
@@ -98,14 +97,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             from dataclasses import replace
 
             settings = replace(settings, **overrides)
-        if args.vehicles is not None and args.vehicles < 1:
-            raise GcsPlannerError("--vehicles must be at least 1")
         sim = Simulation(scenario, settings, vehicles=args.vehicles, world=not args.no_world, speedup=args.speedup)
         if key is not None:
             sim.enable_signing(key)
         opened = open_endpoints(sim, outs=args.out, listens=args.listen, layout=args.layout)
         for spec in args.tracks_out:
             sim.add_feed(open_feed(spec))
+    except ConfigError as exc:  # FILE: key: problem, one line each
+        print(str(exc), file=sys.stderr)
+        return 2
     except GcsPlannerError as exc:
         print(f"gcs-sitl: {exc}", file=sys.stderr)
         return 2

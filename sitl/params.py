@@ -3,12 +3,18 @@
 Only parameters the simulator really uses are listed; each has a MAVLink
 parameter type (integers travel as their value in PARAM_VALUE's float, as
 ArduPilot sends them), a range, and a default.  Names follow ArduPlane 4.8:
-``MAV_SYSID`` (formerly ``SYSID_THISMAV``), ``AIRSPEED_MIN`` / ``AIRSPEED_MAX``
-/ ``AIRSPEED_CRUISE`` (formerly ``ARSPD_FBW_*`` / ``TRIM_ARSPD_CM``),
+``MAV_SYSID`` (formerly ``SYSID_THISMAV``, still answered as an alias),
+``AIRSPEED_MIN`` / ``AIRSPEED_MAX`` / ``AIRSPEED_CRUISE`` (formerly ``ARSPD_FBW_*`` / ``TRIM_ARSPD_CM``),
 ``ROLL_LIMIT_DEG``, ``RTL_ALTITUDE`` (m), ``ARMING_SKIPCHK`` (a bitmask of
 skipped checks; any non-zero value skips the GPS-fix check), and the SITL's
 own ``SIM_WIND_SPD`` / ``SIM_WIND_DIR`` (the direction the wind blows from,
 compass degrees) and read-only ``SIM_SPEEDUP``.
+
+An alias is a second name of one parameter (:attr:`ParamSpec.aliases`): it is
+listed after all the real names (so it has an index of its own and counts in
+``param_count``), reads return the value under the name asked for, and setting
+either name changes both.  Ground stations written for ArduPlane before 4.8
+find ``SYSID_THISMAV`` where they expect it.
 """
 
 from __future__ import annotations
@@ -28,7 +34,10 @@ PARAM_TYPES = {"INT8": _INT8, "INT16": _INT16, "INT32": _INT32, "REAL32": _REAL3
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ParamSpec:
-    """One parameter: name (at most 16 characters), MAV_PARAM_TYPE, range, default."""
+    """One parameter: name (at most 16 characters), MAV_PARAM_TYPE, range, default.
+
+    ``aliases`` are other names of the same parameter (older ArduPilot names).
+    """
 
     name: str
     param_type: int
@@ -36,6 +45,7 @@ class ParamSpec:
     min_value: float = -math.inf
     max_value: float = math.inf
     read_only: bool = False
+    aliases: tuple[str, ...] = ()
 
 
 def default_specs(airframe: Airframe, *, sysid: int, speedup: float = 1.0, loiter_radius_m: float | None = None) -> tuple[ParamSpec, ...]:
@@ -55,7 +65,7 @@ def default_specs(airframe: Airframe, *, sysid: int, speedup: float = 1.0, loite
     roll_limit_deg = math.degrees(math.atan(airframe.speed_max_m_s**2 / (9.80665 * airframe.turn_radius_min_m)))
     loiter = round(loiter_radius_m if loiter_radius_m is not None else airframe.turn_radius_min_m)
     return (
-        ParamSpec(name="MAV_SYSID", param_type=_INT16, default=sysid, min_value=1, max_value=255),
+        ParamSpec(name="MAV_SYSID", param_type=_INT16, default=sysid, min_value=1, max_value=255, aliases=("SYSID_THISMAV",)),
         ParamSpec(name="WP_LOITER_RAD", param_type=_INT16, default=loiter, min_value=-32767, max_value=32767),
         ParamSpec(name="WP_RADIUS", param_type=_INT16, default=90, min_value=1, max_value=32767),
         ParamSpec(name="RTL_RADIUS", param_type=_INT16, default=0, min_value=-32767, max_value=32767),
@@ -82,44 +92,66 @@ def default_specs(airframe: Airframe, *, sysid: int, speedup: float = 1.0, loite
 
 
 class ParamStore:
-    """Parameter values of one aircraft (mutable), in table order.
+    """Parameter values of one aircraft (mutable), in table order, aliases last.
 
     Parameters
     ----------
     specs : iterable of ParamSpec
     on_change : callable(name, value), optional
-        Called after a successful :meth:`set`.
+        Called after a successful :meth:`set`, with the parameter's own name
+        (never an alias).
+
+    Raises
+    ------
+    ValueError
+        A name or alias given twice.
     """
 
     def __init__(self, specs: Iterable[ParamSpec], on_change: Callable[[str, float], None] | None = None) -> None:
+        specs = list(specs)
         self._specs = {s.name: s for s in specs}
-        self._names = list(self._specs)
-        self._values = {s.name: float(s.default) for s in self._specs.values()}
+        #: every listed name (aliases included) -> the parameter's own name
+        self._canonical = {s.name: s.name for s in specs}
+        for s in specs:
+            for alias in s.aliases:
+                self._canonical[alias] = s.name
+        if len(self._canonical) != len(specs) + sum(len(s.aliases) for s in specs):
+            raise ValueError("parameter table: a name or alias is given twice")
+        self._names = list(self._canonical)
+        self._index = {name: i for i, name in enumerate(self._names)}
+        self._values = {s.name: float(s.default) for s in specs}
         self._on_change = on_change
 
     def __len__(self) -> int:
+        """Number of listed names (aliases included): PARAM_VALUE's ``param_count``."""
         return len(self._names)
 
     def __contains__(self, name: object) -> bool:
-        return name in self._specs
+        return name in self._canonical
 
     def __getitem__(self, name: str) -> float:
-        return self._values[name]
+        return self._values[self._canonical[name]]
 
     def names(self) -> list[str]:
+        """Every listed name in index order: the parameters, then the aliases."""
         return list(self._names)
 
     def index(self, name: str) -> int:
-        return self._names.index(name)
+        return self._index[name]
 
     def name_at(self, index: int) -> str | None:
         return self._names[index] if 0 <= index < len(self._names) else None
 
+    def names_of(self, name: str) -> list[str]:
+        """All listed names of the parameter ``name`` belongs to: its own name first, then its aliases."""
+        spec = self._specs[self._canonical[name]]
+        return [spec.name, *spec.aliases]
+
     def spec(self, name: str) -> ParamSpec:
-        return self._specs[name]
+        return self._specs[self._canonical[name]]
 
     def set(self, name: str, value: float) -> float | None:
-        """Set a parameter; integers are rounded, values clamped to the range.
+        """Set a parameter (by its name or an alias); integers are rounded, values clamped to the range.
 
         Returns
         -------
@@ -127,17 +159,20 @@ class ParamStore:
             The stored value; None for an unknown or read-only name, or a
             non-finite value (nothing is changed then).
         """
-        spec = self._specs.get(name)
-        if spec is None or spec.read_only or not math.isfinite(value):
+        own = self._canonical.get(name)
+        if own is None:
+            return None
+        spec = self._specs[own]
+        if spec.read_only or not math.isfinite(value):
             return None
         if spec.param_type != _REAL32:
             value = float(round(value))
         value = min(max(float(value), spec.min_value), spec.max_value)
-        self._values[name] = value
+        self._values[own] = value
         if self._on_change is not None:
-            self._on_change(name, value)
+            self._on_change(own, value)
         return value
 
     def force(self, name: str, value: float) -> None:
         """Set a value the simulator itself owns (read-only ones included), silently."""
-        self._values[name] = float(value)
+        self._values[self._canonical[name]] = float(value)

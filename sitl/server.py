@@ -15,8 +15,13 @@ and behaves like ArduPlane 4.x where ground stations notice:
   MAV_CMD_DO_REPOSITION is accepted only as COMMAND_INT and needs the
   change-mode flag (param2 bit 0) unless already in GUIDED; param3 is the
   radius (0: WP_LOITER_RAD) and a non-zero param4 means counter-clockwise.
-* Parameters under ArduPlane 4.8 names; a PARAM_REQUEST_READ or PARAM_SET for
-  an unknown name gets no reply at all.
+* SYS_STATUS sensor bits as ArduPlane sets them (:func:`_sensor_flags`): the
+  geofence present and healthy, GPS healthy once it has a fix, pre-arm checks
+  healthy when they would pass, the control bits following the mode.
+* Parameters under ArduPlane 4.8 names, plus the pre-4.8 ``SYSID_THISMAV`` as
+  an alias of ``MAV_SYSID`` (listed, readable, settable; setting one sends
+  PARAM_VALUE for both); a PARAM_REQUEST_READ or PARAM_SET for an unknown name
+  gets no reply at all.
 * AUTOPILOT_VERSION with MAVLINK2, MISSION_INT, COMMAND_INT, PARAM_FLOAT,
   SET_POSITION_TARGET_GLOBAL_INT capabilities.
 
@@ -67,19 +72,74 @@ _CAPABILITIES = (
     | _m.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | _m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
-_SENSORS = (
+# SYS_STATUS sensor bits, set as ArduPlane 4.x sets them (GCS::update_sensor_status_flags and
+# GCS_Plane::update_vehicle_sensor_status_flags): the simulated hardware is always there and healthy.
+_HARDWARE = (
     _m.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | _m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | _m.MAV_SYS_STATUS_SENSOR_3D_MAG
     | _m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
     | _m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
-    | _m.MAV_SYS_STATUS_SENSOR_GPS
-    | _m.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | _m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | _m.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | _m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | _m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | _m.MAV_SYS_STATUS_AHRS
+    | _m.MAV_SYS_STATUS_SENSOR_BATTERY
+    | _m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS  # no safety switch: always enabled
 )
+_GPS = _m.MAV_SYS_STATUS_SENSOR_GPS
+_GEOFENCE = _m.MAV_SYS_STATUS_GEOFENCE
+_PREARM = _m.MAV_SYS_STATUS_PREARM_CHECK
+_LOGGING = _m.MAV_SYS_STATUS_LOGGING
+_RATE_ATTITUDE = _m.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+_NAVIGATION = (
+    _m.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | _m.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | _m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+)
+#: modes in which ArduPlane controls yaw, altitude and position
+_NAVIGATING_MODES = frozenset(MODES[n] for n in ("AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "TAKEOFF"))
+#: modes without rate control or attitude stabilisation
+_UNSTABILISED_MODES = frozenset(MODES[n] for n in ("MANUAL", "INITIALISING"))
+
+
+def _sensor_flags(*, mode: int, armed: bool, gps_fix: bool, arming_checks: bool) -> tuple[int, int, int]:
+    """SYS_STATUS ``onboard_control_sensors_present``, ``_enabled``, ``_health`` as ArduPlane fills them.
+
+    Parameters
+    ----------
+    mode : int
+        The custom mode reported in HEARTBEAT (16 while initialising).
+    armed : bool
+    gps_fix : bool
+        A 3-D fix: the GPS is healthy and the pre-arm checks pass.
+    arming_checks : bool
+        Whether arming checks are on (``ARMING_SKIPCHK`` 0).
+
+    Returns
+    -------
+    (present, enabled, health) : tuple of int
+        Bit masks of MAV_SYS_STATUS_SENSOR.  The geofence is present (ArduPlane's
+        default FENCE_TYPE), not enabled (FENCE_ENABLE 0: the simulator has no
+        fence) and healthy (never breached); a GCS that reads a missing health
+        bit as a breach (MAVProxy) sees none.  Logging is healthy though absent
+        (no log backend has failed), as ArduPilot reports it.
+    """
+    present = _HARDWARE | _GPS | _GEOFENCE | _PREARM | _RATE_ATTITUDE | _NAVIGATION
+    enabled = _HARDWARE | _GPS
+    health = _HARDWARE | _GEOFENCE | _LOGGING
+    if gps_fix:
+        health |= _GPS
+    if arming_checks:
+        enabled |= _PREARM
+        if armed or gps_fix:
+            health |= _PREARM
+    if mode not in _UNSTABILISED_MODES:
+        enabled |= _RATE_ATTITUDE
+        health |= _RATE_ATTITUDE
+    if mode in _NAVIGATING_MODES:
+        enabled |= _NAVIGATION
+        health |= _NAVIGATION
+    return present, enabled, health
+
+
 _GUIDED_LIKE = frozenset({1, 10, 11, 12, 13, 15})
 
 #: Message types accepted unsigned while signing is on: they only read.
@@ -212,7 +272,7 @@ class VehicleServer:
             stored=autopilot.stored_mission,
             commit=autopilot.replace_mission,
             ready=lambda: self._telemetry_fix(),
-            log_prefix=f"sysid {sysid}",
+            log_prefix=f"sys {sysid}",
             request_int=request_int,
         )
         self.intervals: dict[int, float | None] = dict(DEFAULT_STREAMS)
@@ -271,9 +331,9 @@ class VehicleServer:
 
     def enable_signing(self, key: SigningKey) -> None:
         """Sign everything sent from now on; reject unsigned commanding messages."""
-        self._signing = LinkSigning(SigningPolicy(key=key, require=False), name=f"sysid {self.sysid}")
+        self._signing = LinkSigning(SigningPolicy(key=key, require=False), name=f"sys {self.sysid}")
         self._signing.configure(self._codec)
-        _log.info("sysid %d: MAVLink 2 signing on (key %s)", self.sysid, key.fingerprint)
+        _log.info("sys %d: MAVLink 2 signing on (key %s)", self.sysid, key.fingerprint)
 
     @property
     def signing(self) -> bool:
@@ -330,7 +390,7 @@ class VehicleServer:
             self.rejected_unsigned[name] = n
             if n <= 3 or n % 100 == 0:
                 _log.warning(
-                    "sysid %d: rejected %s from %d/%d: not validly signed (%d so far)",
+                    "sys %d: rejected %s from %d/%d: not validly signed (%d so far)",
                     self.sysid,
                     name,
                     msg.get_srcSystem(),
@@ -341,7 +401,7 @@ class VehicleServer:
         if handler is None:
             self.ignored[name] = self.ignored.get(name, 0) + 1
             if self.ignored[name] == 1:
-                _log.debug("sysid %d: ignoring %s", self.sysid, name)
+                _log.debug("sys %d: ignoring %s", self.sysid, name)
             return
         handler(msg, self.reply_on(link))
 
@@ -424,7 +484,15 @@ class VehicleServer:
         return _m.MAVLink_heartbeat_message(_m.MAV_TYPE_FIXED_WING, _m.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, status, 3)
 
     def _sys_status(self, t: Telemetry) -> MavMessage:
-        return _m.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
+        ap = self.autopilot
+        booting = self._now_s - self.boot_s < self.init_s
+        present, enabled, health = _sensor_flags(
+            mode=MODES["INITIALISING"] if booting else ap.mode,
+            armed=ap.armed,
+            gps_fix=t.gps_fix,
+            arming_checks=int(self.params["ARMING_SKIPCHK"]) == 0,
+        )
+        return _m.MAVLink_sys_status_message(present, enabled, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _gps_raw_int(self, t: Telemetry) -> MavMessage:
         fix = _m.GPS_FIX_TYPE_3D_FIX if t.gps_fix else _m.GPS_FIX_TYPE_NO_FIX
@@ -508,18 +576,21 @@ class VehicleServer:
     def _on_param_read(self, msg: MavMessage, reply: Reply) -> None:
         name = self.params.name_at(msg.param_index) if msg.param_index >= 0 else self._param_name(msg.param_id)
         if name is None or name not in self.params:
-            _log.debug("sysid %d: PARAM_REQUEST_READ for unknown %r: no reply", self.sysid, name)
+            _log.debug("sys %d: PARAM_REQUEST_READ for unknown %r: no reply", self.sysid, name)
             return
         reply(self._param_value(name))
 
     def _on_param_set(self, msg: MavMessage, reply: Reply) -> None:
         name = self._param_name(msg.param_id)
         if name not in self.params:
-            _log.info("sysid %d: PARAM_SET for unknown %r ignored", self.sysid, name)
+            _log.info("sys %d: PARAM_SET for unknown %r ignored", self.sysid, name)
             return
         if self.params.set(name, float(msg.param_value)) is None:
-            _log.info("sysid %d: PARAM_SET %s=%r refused", self.sysid, name, msg.param_value)
+            _log.info("sys %d: PARAM_SET %s=%r refused", self.sysid, name, msg.param_value)
         self.emit(self._param_value(name))
+        for other in self.params.names_of(name):  # an alias and its parameter share the value
+            if other != name:
+                self.emit(self._param_value(other))
 
     def _on_request_data_stream(self, msg: MavMessage, reply: Reply) -> None:
         ids = _DATA_STREAMS.get(msg.req_stream_id, ())
@@ -541,7 +612,7 @@ class VehicleServer:
     def _on_position_target(self, msg: MavMessage, reply: Reply) -> None:
         ap = self.autopilot
         if ap.mode != MODES["GUIDED"]:
-            _log.info("sysid %d: SET_POSITION_TARGET_GLOBAL_INT outside GUIDED ignored", self.sysid)
+            _log.info("sys %d: SET_POSITION_TARGET_GLOBAL_INT outside GUIDED ignored", self.sysid)
             return
         if msg.type_mask & 0b111 == 0b111:
             return
@@ -566,7 +637,7 @@ class VehicleServer:
         )
         handler = self._commands.get(msg.command)
         if handler is None:
-            _log.info("sysid %d: unsupported command %d", self.sysid, msg.command)
+            _log.info("sys %d: unsupported command %d", self.sysid, msg.command)
             result = _m.MAV_RESULT_UNSUPPORTED
         else:
             result = handler(cmd)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gcs_planner.errors import SitlError
 from gcs_planner.geo import geodetic_to_enu, heading_deg_to_course_rad
 from gcs_planner.mavlink.link import Link
 from gcs_planner.mavlink.signing import SignatureVerifier, SigningKey, SigningPolicy
@@ -80,19 +81,26 @@ class GroundTruth:
 
 
 def _fleet_vehicles(scenario: Scenario, count: int | None) -> tuple[VehicleState, ...]:
+    """The configured aircraft; ``count`` takes the first ones, or adds copies of the last."""
     vs = list(scenario.vehicles)
     if not vs:
-        a = scenario.airframe
-        vs = [VehicleState(id=1, sysid=1, position_m=scenario.area.center_m, course_rad=0.0, speed_m_s=a.speed_min_m_s, alt_m=a.altitude_m)]
+        raise SitlError("no aircraft to simulate: the scenario has no vehicles (add at least one entry under vehicles)")
     if count is None:
         return tuple(vs)
     if count < 1:
-        raise ValueError("at least one vehicle is needed")
+        raise SitlError(f"{count} vehicles asked for: at least one is needed")
+    configured = len(vs)
     while len(vs) < count:
         last = vs[-1]
         used = {v.sysid for v in vs}
-        sysid = next(s for s in range(1, 255) if s not in used)
+        sysid = next((s for s in range(1, 255) if s not in used), None)
+        if sysid is None:
+            raise SitlError(f"{count} vehicles asked for: no free MAVLink sysid for vehicle {len(vs) + 1} (1-254 are taken)")
         vs.append(replace(last, id=max(v.id for v in vs) + 1, sysid=sysid, position_m=(last.position_m[0], last.position_m[1] + 20.0)))
+    if count > configured:
+        added = vs[configured:count]
+        _log.warning("%d vehicle(s) configured, %d asked for: added sysid(s) %s, copies of the last one, each 20 m "
+                     "further north", configured, count, ", ".join(str(v.sysid) for v in added))
     return tuple(vs[:count])
 
 
@@ -118,6 +126,12 @@ class Simulation:
         airspeed is at least ``airframe.turn_radius_min_m`` (the bank limit
         alone allows tighter turns below the maximum speed).  Off by default,
         as in ArduPlane; the Monte Carlo turns it on.
+
+    Raises
+    ------
+    SitlError
+        The scenario has no vehicles (no aircraft is ever invented), or
+        ``vehicles`` is below 1 or needs more sysids than 1-254.
     """
 
     def __init__(

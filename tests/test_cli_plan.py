@@ -70,12 +70,32 @@ def test_summary_on_terminal(capsys: pytest.CaptureFixture[str]) -> None:
     assert "modularity Q =" in out
 
 
+def test_json_to_stdout_puts_the_summary_on_stderr(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", str(PAPER), "--json", "-"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)  # stdout is exactly the document
+    assert out == json.dumps(doc, indent=2) + "\n"
+    assert f"{doc['name']}: 200 targets inside the area" in err and "modularity Q =" in err and "timing:" in err
+    assert "plan written to" not in err
+
+
+@pytest.mark.slow
+def test_json_to_stdout_of_the_console_script_parses() -> None:
+    exe = Path(sys.executable).with_name("gcs-planner")
+    proc = subprocess.run([str(exe), "plan", str(DOWNTOWN), "--json", "-"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["targets"]["outside_ids"] == [99]
+    assert "modularity Q =" in proc.stderr and "modularity Q =" not in proc.stdout
+    assert proc.stdout.startswith("{") and proc.stdout.endswith("}\n")
+
+
 def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", str(PAPER), "--json", str(tmp_path / "missing" / "plan.json")]) == 2
     err = capsys.readouterr().err
     assert "cannot write the plan" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_installed_console_script(tmp_path: Path) -> None:
     exe = Path(sys.executable).with_name("gcs-planner")
     proc = subprocess.run([str(exe), "plan", str(PAPER), "--json", "-"], capture_output=True, text=True, timeout=120)

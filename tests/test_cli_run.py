@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -35,7 +36,7 @@ def test_short_form_against_gcs_sitl_then_sigterm(tmp_path: Path) -> None:
     )
     gcs = subprocess.Popen(
         [str(EXE), "--connect", f"udp:127.0.0.1:{mav}", "--tracks", f"udpin:127.0.0.1:{feed}", "--config", "configs/paper.yaml",
-         "--plan-out", str(tmp_path / "plans"), "--json-log", "--tlog", str(tmp_path / "gcs.tlog")],
+         "--plan-out", str(tmp_path / "plans"), "--json-log", "--tlog", str(tmp_path / "gcs.tlog"), "--clock", "feed"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     lines: list[str] = []
@@ -58,12 +59,15 @@ def test_short_form_against_gcs_sitl_then_sigterm(tmp_path: Path) -> None:
     assert "Traceback" not in err
     records = [json.loads(line) for line in err.splitlines() if line.startswith("{")]
     assert any(r.get("event") == "plan" and r["groups"] == 3 for r in records)
+    assert any("clock: the track feed's times" in r["message"] for r in records)
+    assert all(r["tracks"] < 1.3 * 200 for r in records if r.get("event") == "plan")  # about 200 targets: no stale tracks
     assert sum(1 for r in records if r.get("event") == "upload" and r["ok"]) >= 3
     plan = json.loads(sorted((tmp_path / "plans").glob("*.json"))[0].read_text())
     assert sorted(a["vehicle"] for a in plan["assignments"]) == [1, 2, 3]
     assert (tmp_path / "gcs.tlog").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_demo_runs_and_reports(tmp_path: Path) -> None:
     proc = subprocess.run([str(EXE), "demo", "--minutes", "1.5", "--speedup", "30", "--out", str(tmp_path)],
                           cwd=ROOT, capture_output=True, text=True, timeout=180)
@@ -73,6 +77,44 @@ def test_demo_runs_and_reports(tmp_path: Path) -> None:
     assert summary["sim_s"] >= 85 and summary["plans"] >= 1 and summary["uploads"] >= 3
     assert 0.0 < summary["mean_visible"] <= 1.0
     assert (tmp_path / "demo.png").read_bytes()[:4] == b"\x89PNG"
+    # not a terminal: a progress line every simulated minute; systems named one way; no negative zero
+    # (the first sample past the minute: a plan under load can hold the loop for several simulated seconds)
+    progress = [ln for ln in proc.stderr.splitlines() if re.search(r"simulated 1:\d\d / 1:30 ", ln)]
+    assert len(progress) == 1 and "% so far" in progress[0] and "upload(s)" in progress[0], proc.stderr[-2000:]
+    assert "sys 1" in proc.stderr and "sysid" not in proc.stderr and "g-2" not in proc.stderr
+    assert re.search(r"(?<![\w.])-0(\.0+)?(?![\d.])", proc.stdout + proc.stderr) is None
+
+
+@pytest.mark.slow
+def test_demo_on_a_terminal_shows_the_live_table_and_progress(tmp_path: Path) -> None:
+    """As a person runs it: on a pseudo-terminal, the daemon's live table with the simulated time under it."""
+    import os
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: the demo on the terminal
+        os.chdir(ROOT)
+        os.environ.update({"COLUMNS": "160", "LINES": "50", "TERM": "xterm-256color"})
+        os.execv(str(EXE), [str(EXE), "demo", "--minutes", "1", "--speedup", "30", "--out", str(tmp_path)])
+    chunks: list[bytes] = []
+    end = time.monotonic() + 150
+    while time.monotonic() < end:
+        try:
+            data = os.read(fd, 65536)
+        except OSError:  # the child exited
+            break
+        if not data:
+            break
+        chunks.append(data)
+    _, status = os.waitpid(pid, 0)
+    os.close(fd)
+    out = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", b"".join(chunks).decode("utf-8", "replace"))
+    assert os.waitstatus_to_exitcode(status) == 0, out[-3000:]
+    assert "gcs-planner demo: 3 vehicle(s)" in out  # the live table's title ...
+    assert "to circle (m)" in out and "shared" in out  # ... its columns, the shared circle named
+    assert re.search(r"simulated 0:[0-5]\d / 1:00 \(x30, wall \d:\d\d\); visible [\d.]+% so far", out)  # ... and the footer
+    assert "visible fraction (ground truth, camera model)" in out  # the summary at the end
+    assert "sysid" not in out and "Traceback" not in out
 
 
 @pytest.mark.parametrize(
@@ -82,8 +124,11 @@ def test_demo_runs_and_reports(tmp_path: Path) -> None:
         (["--connect", "udp:127.0.0.1:14550"], "--config CONFIG.yaml is required"),
         (["--connect", "udp:127.0.0.1:14550", "--config", "configs/nope.yaml"], "no such file"),
         (["--connect", "udp:127.0.0.1:14550", "--config", "configs/paper.yaml", "--tracks", "file:/nonexistent.jsonl"], "cannot read"),
+        (["--connect", "udp:127.0.0.1:14550", "--config", "configs/paper.yaml", "--clock", "feed"], "--clock feed needs a track feed"),
+        (["--connect", "udp:127.0.0.1:14550", "--config", "configs/paper.yaml", "--speedup", "0"], "--speedup"),
     ],
 )
+@pytest.mark.slow
 def test_bad_daemon_arguments_exit_2(args: list[str], message: str) -> None:
     proc = subprocess.run([str(EXE), *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2

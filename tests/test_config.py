@@ -160,6 +160,52 @@ def test_speed_outside_envelope(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert "vehicles[0].speed_m_s: 12 is below airframe.speed_min_m_s (20)" in err
 
 
+@pytest.mark.parametrize("heading", [400, -90, 360.5, -0.001])
+def test_heading_outside_the_compass_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], heading: float) -> None:
+    text = DOWNTOWN.read_text().replace("heading_deg: 270,", f"heading_deg: {heading},")
+    path = _write(tmp_path, text)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if f"heading_deg: {heading}," in row)
+    err = _fails(path, capsys)
+    assert (f"{path}: vehicles[1].heading_deg: {heading:g} is outside [0, 360] (compass degrees clockwise from north) "
+            f"(line {line})") in err
+
+
+@pytest.mark.parametrize("heading", [0, 359.9, 360])
+def test_headings_of_the_compass_are_accepted(tmp_path: Path, heading: float) -> None:
+    doc = _base()
+    doc["vehicles"][1]["heading_deg"] = heading
+    course = load_scenario(_write(tmp_path, doc)).vehicles[1].course_rad
+    assert np.isclose(np.cos(course), np.sin(np.radians(heading))) and np.isclose(np.sin(course), np.cos(np.radians(heading)))
+
+
+@pytest.mark.parametrize(
+    ("section", "key"),
+    [(("planner",), "seed"), (("sitl",), "seed"), (("targets_random",), "seed"), (("city", "random"), "seed")],
+)
+def test_negative_seeds_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], section: tuple, key: str) -> None:
+    doc = yaml.safe_load(PAPER.read_text())
+    node = doc
+    for part in section:
+        node = node.setdefault(part, {})
+    node[key] = -1
+    err = _fails(_write(tmp_path, doc), capsys)
+    assert f"{'.'.join(section)}.{key}: -1 must be at least 0" in err
+
+
+def test_require_vehicles(tmp_path: Path) -> None:
+    doc = _base()
+    doc["vehicles"] = []
+    path = _write(tmp_path, doc)
+    assert load_scenario(path).vehicles == ()  # a plan's preview
+    with pytest.raises(ConfigError) as info:
+        load_scenario(path, require_vehicles=True)
+    [problem] = info.value.problems
+    assert problem.path == "vehicles" and "no aircraft to simulate" in problem.message and problem.line is not None
+    del doc["vehicles"]
+    with pytest.raises(ConfigError, match=r"vehicles: no aircraft to simulate: add at least one entry under vehicles$"):
+        load_scenario(_write(tmp_path, doc, "nokey.yaml"), require_vehicles=True)
+
+
 def test_inverted_envelope(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     doc = _base()
     doc["airframe"]["speed_max_m_s"] = 10
@@ -221,6 +267,7 @@ def test_all_problems_reported_at_once(tmp_path: Path) -> None:
     assert len(info.value.problems) == 2
 
 
+@pytest.mark.slow
 def test_random_city_that_cannot_fit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     doc = yaml.safe_load(PAPER.read_text())
     doc["city"]["random"]["count"] = 2000
@@ -257,6 +304,7 @@ def test_geojson_without_polygons(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "city.geojson:" in err and "no usable Polygon" in err
 
 
+@pytest.mark.slow
 def test_console_script_reports_without_traceback(tmp_path: Path) -> None:
     doc = _base()
     doc["vehicles"][1]["speed_m_s"] = 45

@@ -16,6 +16,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -99,6 +100,7 @@ def textual(draw):
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
+@pytest.mark.slow
 @given(doc=st.one_of(structural(), textual()))
 def test_mutated_paper_config_gives_exit_0_or_2_and_no_traceback(doc):
     with tempfile.TemporaryDirectory() as tmp:

@@ -142,6 +142,7 @@ def _request(codec: m.MAVLink, msg_id: int) -> bytes:
     return m.MAVLink_command_long_message(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0).pack(codec)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=garbage, signing=st.booleans())
 def test_garbage_into_the_vehicle_never_crashes_and_valid_commands_around_it_are_answered(data, signing):
@@ -166,6 +167,7 @@ def test_garbage_into_the_vehicle_never_crashes_and_valid_commands_around_it_are
     assert time.monotonic() - t0 < 2.0  # no hang
 
 
+@pytest.mark.slow
 @FUZZ
 @given(chunks=st.lists(random_payload_frames(), min_size=1, max_size=40))
 def test_well_formed_frames_with_random_fields_reach_the_handlers_without_harm(chunks):

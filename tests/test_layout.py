@@ -162,6 +162,38 @@ def test_choose_layout_modes_and_hysteresis(city) -> None:
     assert not strict.kept or strict.visibility_shared >= best  # kept only when at least as good
 
 
+def _brute_slant(center, radius, targets, k, altitude=100.0):
+    """Mean UAV-target distance over the circle's k points and the targets, pair by pair."""
+    d = []
+    for step in range(k):
+        ang = 2 * np.pi * step / k
+        uav = np.array([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang), altitude])
+        d += [np.linalg.norm(uav - np.array([t[0], t[1], 0.0])) for t in targets]
+    return float(np.mean(d))
+
+
+def test_shared_circle_slant_range_is_over_its_points_not_the_closest_approach(city) -> None:
+    _, los, targets = city
+    s = LoiterSettings()
+    c = shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, settings=s)
+    # a stand-off ring round the targets: most of them are inside it, so the old closest-approach
+    # figure was the altitude, 100 m; a UAV on the ring is never that close to a target inside it
+    inside = np.linalg.norm(targets - np.array(c.center_m), axis=1) < c.radius_m
+    assert inside.mean() > 0.5
+    assert c.mean_slant_range_m > np.sqrt((c.radius_m - np.linalg.norm(targets[inside] - np.array(c.center_m), axis=1).max()) ** 2
+                                          + AIRFRAME.altitude_m**2)
+    assert c.mean_slant_range_m == pytest.approx(_brute_slant(c.center_m, c.radius_m, targets, s.samples), rel=1e-9)
+
+
+def test_a_kept_shared_circle_gets_the_slant_range_of_the_new_targets(city) -> None:
+    _, los, targets = city
+    prev = replace(_circle((250.0, 350.0), radius=400.0, group=SHARED_GROUP), mean_slant_range_m=0.0)  # as a flown circle adopted
+    out = choose_layout((_circle((250.0, 350.0)),), targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT,
+                        settings=LoiterSettings(layout="shared", shared_hysteresis=1.0), previous_shared=prev)
+    assert out.kept
+    assert out.circles[0].mean_slant_range_m == pytest.approx(_brute_slant((250.0, 350.0), 400.0, targets, 72), rel=1e-9)
+
+
 def test_bad_inputs_are_input_errors(city) -> None:
     _, los, targets = city
     with pytest.raises(InputError, match="at least one target"):
@@ -191,6 +223,43 @@ def test_shared_plan_spaces_every_vehicle_round_one_circle() -> None:
     nxt = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(2), clock=lambda: 0.0, previous=plan)
     assert nxt.layout == "shared" and nxt.circles[0].center_m == c.center_m and nxt.circles[0].radius_m == c.radius_m
     assert not loiter_changed(loiter_key(c), loiter_key(nxt.circles[0]), 15.0)
+
+
+@pytest.mark.parametrize("layout", ["shared", "groups"])
+def test_plan_slant_ranges_are_the_brute_force_means(layout: str) -> None:
+    s = load_scenario(PAPER)
+    s = replace(s, planner=replace(s.planner, loiter=replace(s.planner.loiter, layout=layout)))
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    assert plan.layout == layout
+    members = {g.id: list(g.members) for g in plan.grouping.groups}
+    for c in plan.circles:
+        xy = plan.tracks.positions_m if c.group == SHARED_GROUP else plan.tracks.positions_m[members[c.group]]
+        assert c.mean_slant_range_m >= c.altitude_m
+        assert c.mean_slant_range_m == pytest.approx(_brute_slant(c.center_m, c.radius_m, xy, s.planner.loiter.samples), rel=1e-9)
+
+
+def test_circles_moved_into_the_fence_get_the_slant_range_of_where_they_are() -> None:
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["planner"]["geofence"] = {"polygon_m": [[0, 0], [500, 0], [500, 700], [0, 700]], "margin_m": 0}
+    doc["planner"]["loiter"] = {"layout": "groups"}
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    free = build_plan(s.targets, s.vehicles, replace(s, geofence=None), rng=np.random.default_rng(1), clock=lambda: 0.0)
+    assert sum(a.center_m != b.center_m for a, b in zip(plan.circles, free.circles, strict=True)) >= 2  # circles moved
+    members = {g.id: list(g.members) for g in plan.grouping.groups}
+    for c in plan.circles:
+        brute = _brute_slant(c.center_m, c.radius_m, plan.tracks.positions_m[members[c.group]], s.planner.loiter.samples)
+        assert c.mean_slant_range_m == pytest.approx(brute, rel=1e-9)
+
+
+def test_plan_without_targets_has_no_slant_range() -> None:
+    from gcs_planner.model import Tracks
+    from gcs_planner.plan_json import plan_to_json
+
+    s = load_scenario(PAPER)
+    plan = build_plan(Tracks.empty(), s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    [c] = plan_to_json(plan, s)["circles"]
+    assert c["group"] == -1 and c["mean_slant_range_m"] is None  # not 0.0, which no aircraft at 100 m can have
 
 
 def test_paper_preset_flies_one_circle_per_group() -> None:

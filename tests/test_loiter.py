@@ -18,6 +18,7 @@ from gcs_planner.planning.loiter import (
     LoiterSettings,
     circle_points,
     circle_visibility,
+    mean_slant_range,
     optimise_circle,
     paper_circle,
     plan_circles,
@@ -134,6 +135,52 @@ def test_optimised_circle_invariants(small_city, seed: int, n: int, margin: floa
     again = circle_visibility(np.array(c.center_m), pos, los=los, airframe=AIRFRAME, camera=CAMERA, samples=s.samples, aim_m=c.aim_m)
     assert again[0] == pytest.approx(c.visibility, abs=1e-12)
     np.testing.assert_allclose(c.aim_m, pos.mean(axis=0))
+
+
+def _brute_slant(center: tuple[float, float], radius: float, altitude: float, targets: np.ndarray, k: int) -> float:
+    """Mean UAV-target distance, point by point and target by target."""
+    total = 0.0
+    for step in range(k):
+        ang = 2 * np.pi * step / k
+        uav = np.array([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang), altitude])
+        for t in targets:
+            total += float(np.linalg.norm(uav - np.array([t[0], t[1], 0.0])))
+    return total / (k * len(targets))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    center=st.tuples(st.floats(-500, 500), st.floats(-500, 500)),
+    radius=st.floats(1.0, 800.0),
+    altitude=st.floats(1.0, 300.0),
+    targets=st.lists(st.tuples(st.floats(-1000, 1000), st.floats(-1000, 1000)), min_size=1, max_size=12),
+)
+def test_mean_slant_range_is_bounded_by_the_closest_and_farthest_points(center, radius, altitude, targets) -> None:
+    tgt = np.array(targets, float)
+    s = mean_slant_range(center, radius, altitude, tgt, samples=24)
+    d = np.linalg.norm(tgt - np.array(center), axis=1)
+    nearest = np.sqrt((d - radius) ** 2 + altitude**2)  # each target's closest approach: a lower bound only
+    farthest = np.sqrt((d + radius) ** 2 + altitude**2)
+    assert s >= altitude * (1 - 1e-12)
+    assert nearest.mean() * (1 - 1e-9) <= s <= farthest.mean() * (1 + 1e-9)
+    assert s == pytest.approx(_brute_slant(center, radius, altitude, tgt, 24), rel=1e-9)
+
+
+def test_mean_slant_range_of_a_target_under_the_centre_is_the_hypotenuse() -> None:
+    # the issue's case: a 400 m circle flown at 100 m over its targets reads far more than 100 m
+    assert mean_slant_range((250.0, 350.0), 400.0, 100.0, np.array([[250.0, 350.0]])) == pytest.approx(np.hypot(400.0, 100.0))
+    assert np.isnan(mean_slant_range((0.0, 0.0), 200.0, 100.0, np.zeros((0, 2))))
+
+
+def test_circle_slant_range_is_the_brute_force_mean(small_city) -> None:
+    buildings, los = small_city
+    rng = np.random.default_rng(8)
+    pos = sample_free_ground(buildings, AREA, 25, rng=rng)
+    plan = plan_circles([_group(0, list(range(25)), pos)], pos, los=los, airframe=AIRFRAME, camera=CAMERA, area=AREA,
+                        rng=rng, buildings=buildings, settings=FAST)
+    (c,) = plan.circles
+    assert c.mean_slant_range_m > AIRFRAME.altitude_m
+    assert c.mean_slant_range_m == pytest.approx(_brute_slant(c.center_m, c.radius_m, c.altitude_m, pos, FAST.samples), rel=1e-9)
 
 
 def test_seeded_plan_is_reproducible_and_recomputable(small_city) -> None:

@@ -44,6 +44,7 @@ def cli_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_writes_every_file(cli_run):
     doc = json.loads((cli_run / "summary.json").read_text())
     for key in ("mean", "std", "lower_3sigma", "per_second", "per_map_mean", "config", "versions", "wall_s", "built_fraction"):
@@ -98,6 +99,7 @@ def _check_physics(arrays, meta):
     assert v.max() > 0.5 * meta["targets_speed_max_m_s"]  # they do move
 
 
+@pytest.mark.slow
 def test_exported_trajectories_are_physical(cli_run, scenario, tmp_path):
     for i in range(2):
         _check_physics(*load_map(*map_paths(cli_run, i)[:2]))
@@ -117,11 +119,13 @@ def _same(a, b):
         assert x.meta == y.meta
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_give_identical_results(scenario, serial):
     assert serial[0].mean != serial[1].mean  # maps differ
     _same(serial, run_maps(scenario, SETTINGS, workers=2))
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_local_results(scenario, serial):
     import distributed  # the dask extra (CI must install it)
 

@@ -77,6 +77,7 @@ def _final_errors_deg(keep: bool, index: int) -> np.ndarray:
     return np.degrees(np.abs(phase_errors(np.arctan2(rel[:, 1], rel[:, 0]), ccw=True)))
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_phase_keeping_spaces_a_bunched_fleet_in_the_closed_loop() -> None:
     # map 3 of seed 1: two aircraft join the shared circle together (about 45 deg off their slots)

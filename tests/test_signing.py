@@ -236,6 +236,7 @@ def test_rogue_with_wrong_key_or_replayed_frames_is_rejected_but_may_watch(scena
     assert signed_hb is not None and signed_hb.get_signed()
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_signed_gcs_and_unsigned_rogue_over_udp(scenario):
     """Real sockets, the SITL paced in a thread: the signed client uploads and switches to AUTO."""

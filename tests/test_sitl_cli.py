@@ -39,6 +39,7 @@ def _base_port() -> int:
     raise RuntimeError("no free port triple")
 
 
+@pytest.mark.slow
 def test_cli_per_vehicle_ports_feed_and_clean_ctrl_c(tmp_path):
     base = _base_port()
     gcs = [PymavlinkLink(f"udpin:127.0.0.1:{base + 10 * i}") for i in range(3)]
@@ -67,7 +68,7 @@ def test_cli_per_vehicle_ports_feed_and_clean_ctrl_c(tmp_path):
         feed.close()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
-    assert "sysid   1" in out  # status lines when not on a terminal
+    assert "sys   1 " in out  # status lines when not on a terminal (systems named "sys N", as the ground station does)
 
 
 @pytest.mark.parametrize(
@@ -75,6 +76,7 @@ def test_cli_per_vehicle_ports_feed_and_clean_ctrl_c(tmp_path):
     [(["configs/nope.yaml"], "no such file"), (["configs/paper.yaml", "--out", "carrier-pigeon:1"], "unsupported scheme"),
      (["configs/paper.yaml", "--speedup", "0"], "speedup")],
 )
+@pytest.mark.slow
 def test_cli_bad_input_exits_2(args, message):
     proc = subprocess.run([sys.executable, "-m", "sitl.cli", *args], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import signal
 import socket
 import subprocess
@@ -132,6 +133,7 @@ def runner(scenario):
     r.close()
 
 
+@pytest.mark.slow
 def test_mavsdk_connect_telemetry_mission_raw_arm_start(scenario, runner):
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
@@ -185,18 +187,30 @@ def test_mavproxy_lists_waypoints_and_changes_mode(scenario, runner, tmp_path):
     sim.attach(veh)
     assert LockstepGcs(sim, gcs).upload(loiter_mission(scenario.origin, 1, (250.0, 350.0), 200.0, 100.0)) == 0
     runner.go(sim, speedup=2.0)
+    text = _mavproxy(
+        port,
+        tmp_path,
+        "repeat add 2 wp list; repeat add 2 mode AUTO",
+        lambda t: "p3=200.0" in t and "DO_SET_MODE: ACCEPTED" in t and sim.truth().modes[0] == "AUTO",
+        20.0,
+    )
+    assert "Requesting 2 waypoints" in text
+    assert any(line.startswith("17 3 ") and "p3=200.0" in line for line in text.splitlines())
+    assert "DO_SET_MODE: ACCEPTED" in text
+    assert sim.truth().modes[0] == "AUTO"
+
+
+def _mavproxy(port: int, tmp_path, commands: str, done, timeout_s: float) -> str:
+    """Run MAVProxy against ``udp:127.0.0.1:PORT`` until ``done(text)`` or the timeout; its console output."""
     cmd = [sys.executable, "-m", "MAVProxy.mavproxy", "--master", f"udp:127.0.0.1:{port}", "--non-interactive",
-           "--no-state", "--state-basedir", str(tmp_path), "--cmd", "repeat add 2 wp list; repeat add 2 mode AUTO"]
+           "--no-state", "--state-basedir", str(tmp_path), "--cmd", commands]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tmp_path, text=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
     reader.start()
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + timeout_s
     try:
-        while time.monotonic() < deadline:
-            text = "".join(lines)
-            if "p3=200.0" in text and "DO_SET_MODE: ACCEPTED" in text and sim.truth().modes[0] == "AUTO":
-                break
+        while time.monotonic() < deadline and not done("".join(lines)):
             time.sleep(0.2)
     finally:
         proc.send_signal(signal.SIGINT)
@@ -205,8 +219,62 @@ def test_mavproxy_lists_waypoints_and_changes_mode(scenario, runner, tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5.0)
-    text = "".join(lines)
-    assert "Requesting 2 waypoints" in text
-    assert any(line.startswith("17 3 ") and "p3=200.0" in line for line in text.splitlines())
-    assert "DO_SET_MODE: ACCEPTED" in text
-    assert sim.truth().modes[0] == "AUTO"
+    reader.join(2.0)
+    return "".join(lines)
+
+
+@pytest.mark.slow
+def test_mavproxy_sees_fence_healthy_and_sysid_under_both_names(scenario, runner, tmp_path):
+    """Issue 12: no "fence breach" on connecting; `param show SYSID*` finds SYSID_THISMAV; setting it sets MAV_SYSID.
+
+    ``param_ftp`` is off only to skip MAVProxy's 12 s FTP attempt (the SITL has no MAVLink FTP);
+    the parameters then come from PARAM_REQUEST_LIST as they do after that timeout.
+    """
+    sim, port = runner.make(SitlSettings())
+    runner.go(sim, speedup=1.0)
+    shows_set = re.compile(r"^MAV_SYSID\s+7\.0$", re.MULTILINE)
+    shows_old = re.compile(r"^SYSID_THISMAV\s+[17]\.0$", re.MULTILINE)  # in the fetched list (1 until the set)
+    text = _mavproxy(
+        port,
+        tmp_path,
+        "set param_ftp 0; repeat add 1 param show SYSID*; repeat add 1 param set SYSID_THISMAV 7; repeat add 1 param show MAV_SYSID",
+        lambda t: bool(shows_set.search(t) and shows_old.search(t)) and sim.now_s > 6.0,
+        20.0,
+    )
+    assert "fence breach" not in text
+    assert "fence present" in text  # MAVProxy's fence module did read SYS_STATUS
+    assert shows_old.search(text), text
+    assert shows_set.search(text), text
+    assert sim.servers[0].params["MAV_SYSID"] == sim.servers[0].params["SYSID_THISMAV"] == 7.0
+
+
+def _attach_memory(sim):
+    gcs, veh = MemoryLink.pair()
+    sim.attach(veh)
+    return gcs
+
+
+def _readme_mavsdk_example() -> str:
+    readme = open("README.md", encoding="utf-8").read()
+    blocks = [b for b in re.findall(r"^```python\n(.*?)^```$", readme, re.MULTILINE | re.DOTALL) if "Mavsdk(" in b]
+    assert len(blocks) == 1, "README should hold exactly one MAVSDK example"
+    return blocks[0]
+
+
+@pytest.mark.slow
+def test_readme_mavsdk_example_runs_against_the_sitl(scenario, runner, tmp_path):
+    """README's MAVSDK example, as printed there (only its port changed), against the SITL in a real process."""
+    code = _readme_mavsdk_example()
+    assert code.count("14550") == 3
+    sim, port = runner.make(SitlSettings())
+    assert LockstepGcs(sim, _attach_memory(sim)).upload(loiter_mission(scenario.origin, 1, (250.0, 350.0), 200.0, 100.0)) == 0
+    script = tmp_path / "example.py"
+    script.write_text(code.replace("14550", str(port)), encoding="utf-8")
+    runner.go(sim, speedup=2.0)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=30, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = out.stdout.splitlines()
+    assert re.fullmatch(r"sysid 1: 55\.87\d+ -4\.2\d+, \d+ m", lines[0]), lines
+    items = [ln.split() for ln in lines[1:]]
+    assert [(it[0], it[2]) for it in items] == [("0", "16"), ("1", "17")], lines  # home, then the loiter
+    assert items[0][1] == "0" and items[1][1] == "3"  # home in frame 0: what MAVSDK's Mission plugin refuses

@@ -86,7 +86,7 @@ def test_params_list_read_set_and_unknown_silence(scenario):
     assert values["ROLL_LIMIT_DEG"].param_value == pytest.approx(math.degrees(math.atan(30.0**2 / (9.80665 * 200.0))), abs=0.01)
     assert len(values) == values["MAV_SYSID"].param_count
     gcs.received.clear()
-    gcs.send(m.MAVLink_param_request_read_message(1, 1, b"SYSID_THISMAV", -1))  # the pre-4.8 name
+    gcs.send(m.MAVLink_param_request_read_message(1, 1, b"ARSPD_FBW_MIN", -1))  # a pre-4.8 name without an alias
     assert gcs.wait_type("PARAM_VALUE", 1.0) is None
     gcs.send(m.MAVLink_param_set_message(1, 1, b"WP_LOITER_RAD", -150.4, m.MAV_PARAM_TYPE_INT16))
     got = gcs.wait_type("PARAM_VALUE")
@@ -103,6 +103,93 @@ def test_params_list_read_set_and_unknown_silence(scenario):
     a0 = math.atan2(t0.aircraft_xyz_m[0, 1] - c[1], t0.aircraft_xyz_m[0, 0] - c[0])
     a1 = math.atan2(t1.aircraft_xyz_m[0, 1] - c[1], t1.aircraft_xyz_m[0, 0] - c[0])
     assert math.remainder(a1 - a0, 2 * math.pi) > 0  # CCW
+
+
+def test_sysid_thismav_alias_listed_read_and_set_with_mav_sysid(scenario):
+    """ArduPlane 4.8 renamed SYSID_THISMAV to MAV_SYSID: both names answer, one value."""
+    sim, gcs = _sim(scenario)
+    gcs.send(m.MAVLink_param_request_list_message(1, 1))
+    gcs.wait(lambda x: False, 0.5)
+    listed = [x for x in gcs.received if x.get_type() == "PARAM_VALUE"]
+    by_name = {x.param_id: x for x in listed}
+    assert len(by_name) == len(listed)  # each name once
+    assert {x.param_count for x in listed} == {len(listed)}  # param_count counts the alias
+    assert sorted(x.param_index for x in listed) == list(range(len(listed)))
+    old, new = by_name["SYSID_THISMAV"], by_name["MAV_SYSID"]
+    assert (old.param_value, old.param_type) == (new.param_value, new.param_type) == (1.0, m.MAV_PARAM_TYPE_INT16)
+    gcs.received.clear()
+    gcs.send(m.MAVLink_param_request_read_message(1, 1, b"SYSID_THISMAV", -1))
+    got = gcs.wait_type("PARAM_VALUE")
+    assert (got.param_id, got.param_value, got.param_index) == ("SYSID_THISMAV", 1.0, old.param_index)
+    gcs.send(m.MAVLink_param_request_read_message(1, 1, b"", old.param_index))
+    assert gcs.wait_type("PARAM_VALUE").param_id == "SYSID_THISMAV"
+    for name, value in ((b"SYSID_THISMAV", 7.0), (b"MAV_SYSID", 9.0)):  # setting either changes both
+        gcs.received.clear()
+        gcs.send(m.MAVLink_param_set_message(1, 1, name, value, m.MAV_PARAM_TYPE_INT16))
+        gcs.wait(lambda x: False, 0.2)
+        echoed = [(x.param_id, x.param_value) for x in gcs.received if x.get_type() == "PARAM_VALUE"]
+        other = "MAV_SYSID" if name == b"SYSID_THISMAV" else "SYSID_THISMAV"
+        assert echoed == [(name.decode(), value), (other, value)]
+        for read in (b"MAV_SYSID", b"SYSID_THISMAV"):
+            gcs.received.clear()
+            gcs.send(m.MAVLink_param_request_read_message(1, 1, read, -1))
+            assert gcs.wait_type("PARAM_VALUE").param_value == value
+
+
+def test_param_store_alias_resolves_to_its_parameter_and_clashes_refused():
+    from sitl.params import ParamSpec, ParamStore
+
+    changed = []
+    ps = ParamStore(
+        [ParamSpec(name="MAV_SYSID", param_type=4, default=1, min_value=1, max_value=255, aliases=("SYSID_THISMAV",)),
+         ParamSpec(name="WP_RADIUS", param_type=4, default=90)],
+        on_change=lambda name, value: changed.append((name, value)),
+    )
+    assert ps.names() == ["MAV_SYSID", "WP_RADIUS", "SYSID_THISMAV"] and len(ps) == 3
+    assert ps.set("SYSID_THISMAV", 300.4) == 255.0  # clamped to MAV_SYSID's range
+    assert changed == [("MAV_SYSID", 255.0)] and ps["MAV_SYSID"] == ps["SYSID_THISMAV"] == 255.0
+    assert ps.names_of("SYSID_THISMAV") == ps.names_of("MAV_SYSID") == ["MAV_SYSID", "SYSID_THISMAV"]
+    with pytest.raises(ValueError, match="twice"):
+        ParamStore([ParamSpec(name="A", param_type=4, default=0, aliases=("B",)), ParamSpec(name="B", param_type=4, default=0)])
+
+
+def _last_sys_status(gcs):
+    gcs.wait(lambda x: False, 0.0)
+    return [x for x in gcs.received if x.get_type() == "SYS_STATUS"][-1]
+
+
+def test_sys_status_sensor_bits_as_arduplane(scenario):
+    """Geofence present and healthy (MAVProxy reads a missing health bit as a breach), sensors healthy, control bits by mode."""
+    sim, gcs = _sim(scenario, start="ground", gps_fix_delay_s=5.0)
+    hw = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+          | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | m.MAV_SYS_STATUS_AHRS)
+    nav = m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | m.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    att = m.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    fence, gps, prearm = m.MAV_SYS_STATUS_GEOFENCE, m.MAV_SYS_STATUS_SENSOR_GPS, m.MAV_SYS_STATUS_PREARM_CHECK
+    sim.advance(2.0)
+    s = _last_sys_status(gcs)  # MANUAL on the ground, no fix yet
+    assert s.onboard_control_sensors_present & (hw | fence | gps | prearm | nav | att) == hw | fence | gps | prearm | nav | att
+    assert s.onboard_control_sensors_enabled & hw == hw and s.onboard_control_sensors_health & hw == hw
+    assert s.onboard_control_sensors_health & fence and not s.onboard_control_sensors_enabled & fence
+    assert s.onboard_control_sensors_enabled & gps and not s.onboard_control_sensors_health & gps
+    assert s.onboard_control_sensors_enabled & prearm and not s.onboard_control_sensors_health & prearm
+    assert s.onboard_control_sensors_enabled & (nav | att) == 0
+    for x in gcs.received:  # enabled and healthy bits are always among the present ones (logging's health aside)
+        if x.get_type() == "SYS_STATUS":
+            assert x.onboard_control_sensors_enabled & ~x.onboard_control_sensors_present == 0
+            assert x.onboard_control_sensors_health & ~x.onboard_control_sensors_present & ~m.MAV_SYS_STATUS_LOGGING == 0
+    sim.advance(5.0)
+    s = _last_sys_status(gcs)  # the fix: GPS and pre-arm healthy
+    assert s.onboard_control_sensors_health & (gps | prearm | fence) == gps | prearm | fence
+    assert gcs.set_mode(5) == m.MAV_RESULT_ACCEPTED  # FBWA: stabilised, no position control
+    sim.advance(1.5)
+    s = _last_sys_status(gcs)
+    assert s.onboard_control_sensors_enabled & (nav | att) == att and s.onboard_control_sensors_health & att == att
+    assert gcs.set_mode(12) == m.MAV_RESULT_ACCEPTED  # LOITER: position control too
+    sim.advance(1.5)
+    s = _last_sys_status(gcs)
+    assert s.onboard_control_sensors_enabled & (nav | att) == nav | att
+    assert s.onboard_control_sensors_health & (nav | att | fence) == nav | att | fence
 
 
 def test_ground_start_mode_while_disarmed_and_arming_in_auto_takes_off(scenario):

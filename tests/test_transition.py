@@ -86,6 +86,7 @@ def test_violation_is_zero_on_the_circle_and_penalises_the_wrong_way() -> None:
     assert circle_violation(300.0, 0.0, -math.pi / 2, c, 300.0, False, 10.0) == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cost", ["min_node", "path_sum"])
 def test_tree_reaches_the_circle_in_the_right_direction(cost: str) -> None:
     rng = np.random.default_rng(21)
@@ -108,6 +109,7 @@ def test_tree_reaches_the_circle_in_the_right_direction(cost: str) -> None:
     assert reached == n
 
 
+@pytest.mark.slow
 def test_dubins_joins_exactly_and_beats_the_tree() -> None:
     rng = np.random.default_rng(22)
     for i in range(15):

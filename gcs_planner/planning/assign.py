@@ -57,6 +57,7 @@ from ..errors import InputError
 from ..settings import AssignmentSettings
 from ..model import Airframe, VehicleState
 from .dubins import join_lengths, shortest_to_circle
+from .layout import circle_name
 from .transition import CircleLike
 
 _PHASE_SWEEP = 720  # join angles searched for a phase-spaced join
@@ -372,7 +373,7 @@ def assign_groups(
                 phase, fixed = target, phi
                 if err > settings.phase_tolerance_rad:
                     warnings.append(
-                        f"vehicle {vehicles[i].id}: loiter phase on group {int(gids[g])} is "
+                        f"vehicle {vehicles[i].id}: loiter phase on the {circle_name(int(gids[g]))} is "
                         f"{math.degrees(err):.1f} deg off the even spacing"
                     )
             result[int(i)] = Assignment(

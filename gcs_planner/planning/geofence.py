@@ -64,6 +64,8 @@ from ..mav_enums import (
     MAV_FRAME_GLOBAL_INT,
 )
 from ..model import Area, Origin
+from ..text import nums
+from .layout import circle_name
 from .loiter import LoiterCircle
 from .missions import MissionItem
 from .transition import Transition
@@ -226,7 +228,7 @@ def _circle_problems(circle: LoiterCircle, fence: Geofence, vehicle_id: int | No
                 position_m=(float(circle.center_m[0]), float(circle.center_m[1])),
                 excess_m=need - clear,
                 message=(
-                    f"{who}loiter circle of group {circle.group} at ({circle.center_m[0]:.0f}, {circle.center_m[1]:.0f}) m, "
+                    f"{who}{circle_name(circle.group)} at ({nums(circle.center_m)}) m, "
                     f"radius {circle.radius_m:.0f} m, leaves the geofence by {need - clear:.1f} m (margin {fence.margin_m:g} m)"
                 ),
             )
@@ -242,7 +244,7 @@ def _circle_problems(circle: LoiterCircle, fence: Geofence, vehicle_id: int | No
                 position_m=(float(circle.center_m[0]), float(circle.center_m[1])),
                 excess_m=float(excess),
                 message=(
-                    f"{who}loiter circle of group {circle.group} at {circle.altitude_m:g} m is outside the geofence's "
+                    f"{who}{circle_name(circle.group)} at {circle.altitude_m:g} m is outside the geofence's "
                     f"altitudes [{fence.alt_min_m:g}, {fence.alt_max_m:g}] m"
                 ),
             )
@@ -270,7 +272,7 @@ def _transition_problems(tr: Transition, fence: Geofence) -> list[FenceProblem]:
             excess_m=excess,
             message=(
                 f"vehicle {tr.vehicle_id}: transition leaves the geofence for {len(bad)} of {len(xy)} states, "
-                f"worst at ({xy[worst, 0]:.0f}, {xy[worst, 1]:.0f}) m by {excess:.1f} m"
+                f"worst at ({nums(xy[worst])}) m by {excess:.1f} m"
             ),
         )
     ]
@@ -322,7 +324,7 @@ def check_mission(items: Sequence[MissionItem], fence: Geofence, *, origin: Orig
                         excess_m=float(need - clear[k]),
                         message=(
                             f"vehicle {vehicle_id}: mission item {it.seq} (command {it.command}) {what} at "
-                            f"({pos[0]:.0f}, {pos[1]:.0f}) m leaves the geofence by {need - clear[k]:.1f} m"
+                            f"({nums(pos)}) m leaves the geofence by {need - clear[k]:.1f} m"
                         ),
                     )
                 )
@@ -423,7 +425,7 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
             circle=replace(circle, altitude_m=alt),
             moved_m=0.0,
             altitude_changed=True,
-            message=f"loiter circle of group {circle.group}: altitude {circle.altitude_m:g} m clipped to {alt:g} m (geofence)",
+            message=f"{circle_name(circle.group)}: altitude {circle.altitude_m:g} m clipped to {alt:g} m (geofence)",
         )
     # the centres that keep the disc inside: the polygon eroded by the radius; the
     # polygonal arcs of the erosion lie inside the true ones by at most the sagitta
@@ -434,7 +436,7 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
             circle=None,
             moved_m=0.0,
             altitude_changed=alt_changed,
-            message=f"loiter circle of group {circle.group} (radius {circle.radius_m:.0f} m + margin {fence.margin_m:g} m) fits nowhere inside the geofence",
+            message=f"{circle_name(circle.group)} (radius {circle.radius_m:.0f} m + margin {fence.margin_m:g} m) fits nowhere inside the geofence",
         )
     p, _ = nearest_points(region, Point(float(c[0]), float(c[1])))
     new = np.array([p.x, p.y])
@@ -444,8 +446,8 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
     moved = float(np.hypot(*(new - c)))
     clipped = replace(circle, center_m=(float(new[0]), float(new[1])), altitude_m=alt)
     text = (
-        f"loiter circle of group {circle.group} moved {moved:.1f} m from ({c[0]:.0f}, {c[1]:.0f}) to "
-        f"({new[0]:.0f}, {new[1]:.0f}) m to stay inside the geofence"
+        f"{circle_name(circle.group)} moved {moved:.1f} m from ({nums(c)}) to "
+        f"({nums(new)}) m to stay inside the geofence"
     )
     if alt_changed:
         text += f"; altitude {circle.altitude_m:g} m clipped to {alt:g} m"

@@ -50,7 +50,7 @@ Pure: arrays and dataclasses in, dataclasses out; no randomness.
 
 from __future__ import annotations
 
-__all__ = ["SHARED_GROUP", "FleetLayout", "choose_layout", "groups_visibility", "shared_circle", "shared_visibility"]
+__all__ = ["NO_TARGETS_GROUP", "SHARED_GROUP", "FleetLayout", "circle_name", "group_label", "choose_layout", "groups_visibility", "shared_circle", "shared_visibility"]
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -61,11 +61,31 @@ import numpy as np
 from ..errors import InputError
 from ..model import Airframe, Area, Building, Camera
 from ..settings import LoiterSettings
-from .loiter import LoiterCircle, _check_xy, _clamp, _Keepout, circle_points
+from .loiter import LoiterCircle, _check_xy, _clamp, _Keepout, circle_points, mean_slant_range
 from .visibility import LineOfSight, boresight_towards, camera_visible
 
 SHARED_GROUP = -2
 """Group id of the shared circle (every vehicle flies it; no single group owns it)."""
+
+NO_TARGETS_GROUP = -1
+"""Group id of the circle over the area's centre planned when there are no targets ("idle")."""
+
+
+def group_label(group: int) -> str:
+    """A group as an operator reads it: its id, ``shared`` (:data:`SHARED_GROUP`) or ``idle`` (:data:`NO_TARGETS_GROUP`)."""
+    if group == SHARED_GROUP:
+        return "shared"
+    if group == NO_TARGETS_GROUP:
+        return "idle"
+    return str(int(group))
+
+
+def circle_name(group: int) -> str:
+    """The loiter circle of a group in a sentence: ``loiter circle of group 3``, ``shared loiter circle``."""
+    if group in (SHARED_GROUP, NO_TARGETS_GROUP):
+        return f"{group_label(group)} loiter circle"
+    return f"loiter circle of group {int(group)}"
+
 
 _POLLS = 12  # pattern-search polls on the shared circle
 _SCREEN_TARGETS = 48  # targets (evenly spread over the list) when screening the grid
@@ -319,8 +339,8 @@ def shared_circle(
         if v_end > best_v:
             best_c, best_r, best_v = c_s, r_s, v_end
 
-    rel = xy - best_c
-    slant = np.sqrt(np.maximum(np.linalg.norm(rel, axis=1) - best_r, 0.0) ** 2 + airframe.altitude_m**2)
+    # over the circle's points (where the vehicles are), as for a group's circle; not each target's closest approach
+    slant = mean_slant_range(best_c, best_r, airframe.altitude_m, xy, samples=settings.samples)
     return LoiterCircle(
         group=SHARED_GROUP,
         center_m=(float(best_c[0]), float(best_c[1])),
@@ -331,7 +351,7 @@ def shared_circle(
         visibility_centroid=v_centroid,
         visibility_paper=None,
         center_paper_m=None,
-        mean_slant_range_m=float(slant.mean()),
+        mean_slant_range_m=slant,
         aim_m=(float(aim[0]), float(aim[1])),
         n_targets=len(xy),
         evaluations=evaluations,
@@ -389,7 +409,9 @@ def choose_layout(
                                          samples=settings.shared_samples, aim_m=shared.aim_m)[0])
         if v_prev >= best - settings.shared_hysteresis:
             kept = replace(previous_shared, visibility=v_prev, aim_m=shared.aim_m, n_targets=shared.n_targets,
-                           direction=settings.direction, altitude_m=float(airframe.altitude_m))
+                           direction=settings.direction, altitude_m=float(airframe.altitude_m),
+                           mean_slant_range_m=mean_slant_range(previous_shared.center_m, previous_shared.radius_m,
+                                                               airframe.altitude_m, xy, samples=settings.samples))
             return FleetLayout(kind="shared", circles=(kept,), visibility_groups=f_groups, visibility_shared=v_prev,
                                kept=True)
     if f_groups is not None and f_groups >= shared.visibility:

@@ -64,6 +64,7 @@ __all__ = [
     "LoiterSettings",
     "circle_points",
     "circle_visibility",
+    "mean_slant_range",
     "optimise_circle",
     "paper_circle",
     "plan_circles",
@@ -113,7 +114,10 @@ class LoiterCircle:
     center_paper_m : (float, float) or None, ENU m
         The paper method's centre.
     mean_slant_range_m : float, m
-        Mean UAV-target distance over the circle points and targets.
+        Mean UAV-target distance (3-D, UAV at ``altitude_m``, targets on the
+        ground) over the K circle points and the targets in the objective
+        (:func:`mean_slant_range`); at least ``altitude_m``.  NaN when the
+        objective has no targets.
     aim_m : (float, float), ENU m
         Where the camera is aimed (the centroid of the targets in the objective).
     n_targets : int
@@ -248,6 +252,46 @@ class _Objective:
         v = vis.reshape(c, -1).mean(axis=1)
         s = slant.reshape(c, -1).mean(axis=1)
         return v, s, (blocked.sum(axis=1).reshape(c, -1) if counts else None)
+
+
+def mean_slant_range(
+    center_m: Sequence[float],
+    radius_m: float,
+    altitude_m: float,
+    targets_m: np.ndarray,
+    *,
+    samples: int = 72,
+) -> float:
+    """Mean distance from the K points of a circle to targets on the ground.
+
+    Parameters
+    ----------
+    center_m : (2,) float, ENU m
+    radius_m : float, m
+    altitude_m : float, m
+        The circle's altitude above the targets (z = 0).
+    targets_m : (n, 2) float, ENU m
+    samples : int
+        K, the circle points of :func:`circle_points`.
+
+    Returns
+    -------
+    float, m
+        ``mean_k mean_j |p_k - (t_j, 0)|``: what :attr:`LoiterCircle.mean_slant_range_m`
+        reports; at least ``altitude_m``; NaN when there are no targets.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes or non-finite coordinates.
+    """
+    tgt = _check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
+    c = _check_xy("center_m", center_m)
+    if len(tgt) == 0:
+        return float("nan")
+    pts = circle_points(c[:1], float(radius_m), float(altitude_m), samples)[0]
+    rel = pts[:, None, :] - np.column_stack([tgt, np.zeros(len(tgt))])[None, :, :]
+    return float(np.sqrt(np.einsum("knd,knd->kn", rel, rel)).mean())
 
 
 def circle_visibility(

@@ -24,8 +24,8 @@ from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles
 from .city import buildings_containing, tall_buildings
 from .grouping import group_targets
-from .layout import SHARED_GROUP, FleetLayout, choose_layout
-from .loiter import LoiterCircle, _flight_area, circle_visibility, plan_circles
+from .layout import NO_TARGETS_GROUP, SHARED_GROUP, FleetLayout, choose_layout, group_label
+from .loiter import LoiterCircle, _flight_area, circle_visibility, mean_slant_range, plan_circles
 from .missions import LoiterKey, MissionItem, build_mission
 from .transition import Transition, plan_transition
 from .visibility import LineOfSight
@@ -33,8 +33,6 @@ from .visibility import LineOfSight
 Clock = Callable[[], float]
 """A monotonic clock in seconds (``time.perf_counter``)."""
 
-NO_TARGETS_GROUP = -1
-"""Group id of the circle over the area's centre planned when there are no targets."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -309,23 +307,25 @@ def _fence_circles(
     members = {g.id: list(g.members) for g in grouping.groups}
     for original, res in zip(circles, results, strict=True):
         if res.circle is None:
-            warnings.append(f"group {original.group}: no loiter circle fits inside the geofence: not planned")
+            warnings.append(f"group {group_label(original.group)}: no loiter circle fits inside the geofence: not planned")
             refused.add(original.group)
             out.append(original)
             continue
         if res.message:
             if scenario.planner.fence.action == "refuse":
-                warnings.append(f"group {original.group}: {res.message}; refused (planner.geofence.action: refuse)")
+                warnings.append(f"group {group_label(original.group)}: {res.message}; refused (planner.geofence.action: refuse)")
                 refused.add(original.group)
                 out.append(original)
                 continue
-            warnings.append(f"group {original.group}: {res.message}")
+            warnings.append(f"group {group_label(original.group)}: {res.message}")
             c = res.circle
             idx = members.get(c.group)
             if idx:  # the moved centre's visibility, recomputed
                 v = circle_visibility(np.array([c.center_m]), planned.positions_m[idx], los=ctx.los, airframe=scenario.airframe,
                                       camera=scenario.camera, samples=scenario.planner.loiter.samples, aim_m=c.aim_m)
-                c = replace(c, visibility=float(v[0]))
+                slant = mean_slant_range(c.center_m, c.radius_m, c.altitude_m, planned.positions_m[idx],
+                                         samples=scenario.planner.loiter.samples)
+                c = replace(c, visibility=float(v[0]), mean_slant_range_m=slant)
             out.append(c)
         else:
             out.append(original)
@@ -363,7 +363,7 @@ def _area_centre_circle(scenario: Scenario) -> LoiterCircle:
         visibility_centroid=0.0,
         visibility_paper=None,
         center_paper_m=None,
-        mean_slant_range_m=0.0,
+        mean_slant_range_m=float("nan"),  # no targets: no slant range (null in the plan JSON)
         aim_m=c,
         n_targets=0,
         evaluations=0,

@@ -1,10 +1,10 @@
 """``gcs-planner montecarlo``: the closed-loop Monte Carlo of the paper's Figure 8 (terminal edge).
 
     gcs-planner montecarlo [CONFIG] --maps 100 --minutes 10 --seed 1 [--workers N]
-                           [--scheduler tcp://HOST:8786] --out DIR [--quiet]
+                           [--scheduler tcp://HOST:8786] [--out DIR] [--quiet]
                            [--guidance mission|tree] [--buildings N] [--fov DEG]
 
-Writes ``DIR/summary.json``, ``DIR/figure8.png`` and ``DIR/maps/map-NNN.{npz,json}``
+Writes (``DIR`` defaults to ``./montecarlo-out``) ``DIR/summary.json``, ``DIR/figure8.png`` and ``DIR/maps/map-NNN.{npz,json}``
 (plus ``.png`` snapshots of the first maps).
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 __all__ = ["add_montecarlo_parser", "montecarlo_settings", "run_montecarlo", "run_to_directory"]
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import asdict, replace
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.cli_args import OneLineParser, bounded_float, bounded_int, positive_float, seed
 from gcs_planner.config import load_scenario
 from gcs_planner.errors import ConfigError, GcsPlannerError
 from gcs_planner.model import Scenario
@@ -33,6 +35,7 @@ from .runner import run_maps
 from .settings import MonteCarloSettings, RandomCitySpec
 
 _DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
+DEFAULT_OUT = "montecarlo-out"
 
 
 def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -44,20 +47,21 @@ def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
         "through a GMTI sensor, and report the proportion of targets inside the cameras' field of view.",
     )
     p.add_argument("config", nargs="?", default=None, help=f"scenario config (default {_DEFAULT_CONFIG.name})")
-    p.add_argument("--maps", type=int, default=100, help="random maps (default 100)")
-    p.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per map (default 10)")
-    p.add_argument("--seed", type=int, default=1, help="run seed (default 1)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the CPU count)")
+    p.add_argument("--maps", type=bounded_int(1), default=100, help="random maps (default 100)")
+    p.add_argument("--minutes", type=positive_float(), default=10.0, help="simulated minutes per map (default 10)")
+    p.add_argument("--seed", type=seed, default=1, help="run seed, a whole number >= 0 (default 1)")
+    p.add_argument("--workers", type=bounded_int(1), default=None, help="local worker processes (default: the CPU count)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://HOST:8786")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", type=Path, default=Path(DEFAULT_OUT), metavar="DIR",
+                   help=f"output directory (default ./{DEFAULT_OUT})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--guidance", choices=("mission", "tree"), default="mission",
                    help="mission: fly the uploaded missions in AUTO (default); tree: the paper's tree law every dt")
-    p.add_argument("--buildings", type=int, default=None, help="buildings per random city (default: the config's, else 40)")
-    p.add_argument("--fov", type=float, default=None, help="camera fov_deg (default: the config's)")
+    p.add_argument("--buildings", type=bounded_int(0), default=None, help="buildings per random city (default: the config's, else 40)")
+    p.add_argument("--fov", type=bounded_float(0.0, 180.0), default=None, help="camera fov_deg, in (0, 180] (default: the config's)")
     p.add_argument("--evasion-trigger", choices=("nadir", "camera"), default="nadir",
                    help="what makes evasive targets flee: the SITL's nadir camera (default) or the cameras as pointed")
-    p.add_argument("--snapshots", type=int, default=3, help="maps with a PNG snapshot (default 3)")
+    p.add_argument("--snapshots", type=bounded_int(0), default=3, help="maps with a PNG snapshot (default 3)")
     return p
 
 
@@ -155,8 +159,8 @@ def run_montecarlo(args: argparse.Namespace) -> int:
     """Run ``gcs-planner montecarlo``; returns the exit status (0, or 2 for a user's mistake)."""
     path = Path(args.config) if args.config else _DEFAULT_CONFIG
     try:
-        scenario = load_scenario(path)
-        if args.maps < 1 or args.minutes <= 0:
+        scenario = load_scenario(path, require_vehicles=True)
+        if not (args.maps >= 1 and math.isfinite(args.minutes) and args.minutes > 0):  # also when called without the parser
             raise GcsPlannerError("--maps must be at least 1 and --minutes positive")
         if args.fov is not None:
             if not 0 < args.fov <= 180:
@@ -182,7 +186,7 @@ def run_montecarlo(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point (until ``gcs-planner`` has the sub-command)."""
-    parser = argparse.ArgumentParser(prog="gcs-planner")
+    parser = OneLineParser(prog="gcs-planner")
     sub = parser.add_subparsers(dest="command", required=True)
     add_montecarlo_parser(sub)
     return run_montecarlo(parser.parse_args(argv))
