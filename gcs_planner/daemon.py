@@ -49,7 +49,7 @@ from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
 from .mavlink.vehicle import CommandMachine
 from .model import Plan, Scenario, VehicleState
 from .planning.geofence import check_mission
-from .planning.missions import MissionItem, loiter_changed, loiter_key
+from .planning.missions import MissionItem, first_item_ahead, loiter_changed, loiter_key
 from .planning.phasing import SPEED_STEP_M_S, plan_speeds
 from .planning.pipeline import PlanningContext, build_plan
 from .text import group_label, num
@@ -455,13 +455,15 @@ class Daemon:
                 _log.info("sys %d: a new mission waits for the upload in progress", rec.sysid)
         snap = rec.telemetry.snapshot()
         airborne = snap.armed and snap.alt_rel_m > self.options.airborne_alt_m
+        first_seq = 1 if snap.flavour != "px4" else 0
         job = MissionJob(
             items,
             target_system=rec.sysid,
             target_component=rec.telemetry.compid,
             own_system=self.fleet.own_sysid,
             flavour=snap.flavour if snap.flavour in ("ardupilot", "px4") else "ardupilot",
-            first_seq=1 if snap.flavour != "px4" else 0,
+            first_seq=first_seq,
+            pick_first=self._item_ahead(rec, items, first_seq) if airborne else None,
             mode_now=snap.mode,
             verify=self.options.verify,
             arm=self.options.takeoff and not airborne,
@@ -476,6 +478,23 @@ class Daemon:
         rec.job = job
         rec.last_upload = "uploading"
         self.fleet.send_to(rec, job.start(pnow))
+
+    def _item_ahead(self, rec: VehicleRecord, items: list[MissionItem], first_seq: int) -> Callable[[], int]:
+        """The MissionJob's ``pick_first``: the first transition item still ahead of the aircraft now."""
+        o = self.scenario.origin
+
+        def pick() -> int:
+            snap = rec.telemetry.snapshot()
+            if not snap.position_valid or snap.ground_speed_m_s <= 1.0:
+                return first_seq  # no course to judge by
+            e, n, _ = geodetic_to_enu(snap.lat_deg, snap.lon_deg, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
+            a = self.scenario.airframe
+            # turn_radius_min_m is the radius at the top speed; at a fixed bank limit it scales with v^2
+            v = min(max(snap.ground_speed_m_s, a.speed_min_m_s), a.speed_max_m_s)
+            return first_item_ahead(items, o, (float(e), float(n)), snap.course_rad,
+                                    turn_radius_m=a.turn_radius_min_m * (v / a.speed_max_m_s) ** 2, first_seq=first_seq)
+
+        return pick
 
     def _finish_jobs(self, pnow: float) -> None:
         for rec in self.fleet.vehicles.values():
@@ -495,6 +514,11 @@ class Daemon:
                 rec.last_upload_s = self.clock()
                 self.upload_times_s.append(res.upload_s)
                 rec.last_upload = f"ok {1e3 * res.upload_s:.0f} ms" + (" verified" if res.verified else "")
+                base = 0 if job.flavour == "px4" else 1
+                if res.first_seq > base:
+                    _log.info("sys %d: mission started at item %d: item(s) %d-%d were behind the aircraft when it became current",
+                              rec.sysid, res.first_seq, base, res.first_seq - 1,
+                              extra={"fields": {"event": "mission_start", "sysid": rec.sysid, "first_seq": res.first_seq}})
                 _log.info("sys %d: mission of %d items uploaded in %.0f ms%s; %s", rec.sysid, len(job.items),
                           1e3 * res.upload_s, ", verified" if res.verified else "", res.reason,
                           extra={"fields": {"event": "upload", "sysid": rec.sysid, "ok": True, "items": len(job.items),

@@ -11,7 +11,8 @@ straight ahead to ``TKOFF_ALT`` and then loiters there.
 
 AUTO flies the mission: NAV_WAYPOINT (reached within ``WP_RADIUS``, or its
 param2 when larger, or once past the line through the waypoint square to the
-track), NAV_LOITER_UNLIM (for ever), NAV_LOITER_TURNS, NAV_LOITER_TIME,
+track; a leg that starts already past that line starts where the aircraft is,
+and a leg of no length is passed at once, both as ArduPlane), NAV_LOITER_UNLIM (for ever), NAV_LOITER_TURNS, NAV_LOITER_TIME,
 NAV_LOITER_TO_ALT, NAV_TAKEOFF (from the ground once armed: ground roll, lift
 off at AIRSPEED_MIN, climb), NAV_LAND (descend to the point, touch down,
 disarm), NAV_RETURN_TO_LAUNCH (RTL); DO_JUMP, DO_CHANGE_SPEED, DO_SET_HOME;
@@ -411,6 +412,10 @@ class Autopilot:
                 x, y = kin.x_m, kin.y_m
             st.target_m = (x, y)
             st.alt_m = alt
+            if item.command in (_m.MAV_CMD_NAV_WAYPOINT, _m.MAV_CMD_NAV_LAND) and _past_finish_line(kin, st.start_m, st.target_m):
+                # already past it when the leg starts (a jump, or a waypoint flown past): the leg
+                # starts here, as ArduPlane's set_next_WP resets prev_WP ("Resetting previous waypoint")
+                st.start_m = (kin.x_m, kin.y_m)
         self._item = st
         self.events.append(Event(kind="current", value=seq))
 
@@ -425,9 +430,7 @@ class Autopilot:
         dx, dy = st.target_m[0] - kin.x_m, st.target_m[1] - kin.y_m
         if math.hypot(dx, dy) <= radius:
             return True
-        ax, ay = st.target_m[0] - st.start_m[0], st.target_m[1] - st.start_m[1]
-        length = math.hypot(ax, ay)
-        return length > 1.0 and (ax * -dx + ay * -dy) / length > 0.0
+        return _past_finish_line(kin, st.start_m, st.target_m)
 
     def _do_waypoint(self, item: StoredItem, kin: Kinematics, now_s: float) -> NavDemand | None:
         st = self._item
@@ -549,6 +552,20 @@ class Autopilot:
         _m.MAV_CMD_DO_CHANGE_SPEED: _do_change_speed,
         _m.MAV_CMD_DO_SET_HOME: _do_set_home,
     }
+
+
+def _past_finish_line(kin: Kinematics, start_m: tuple[float, float], target_m: tuple[float, float]) -> bool:
+    """Past the line through the target square to the track from the start.
+
+    A leg of (almost) no length counts as passed, as in ArduPilot's
+    Location::line_path_proportion: a waypoint whose leg starts on it is
+    complete at once instead of being chased round for ever.
+    """
+    ax, ay = target_m[0] - start_m[0], target_m[1] - start_m[1]
+    d2 = ax * ax + ay * ay
+    if d2 < 1e-3:
+        return True
+    return (ax * (kin.x_m - start_m[0]) + ay * (kin.y_m - start_m[1])) / d2 >= 1.0
 
 
 def demands_to_arrays(demands: list[NavDemand]) -> dict[str, np.ndarray]:

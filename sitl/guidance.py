@@ -7,7 +7,8 @@ acceleration demand ``a = 4 zeta^2 V^2 / L1 * sin(Nu)``, ``Nu`` the angle from
 the velocity to the L1 reference point.
 
 * Waypoint: track the line from A to B; the cross-track angle is capped at
-  45 degrees; behind A (farther than L1) or well past B, head straight for it.
+  45 degrees; behind A (farther than L1 and within 45 degrees of the track's
+  reverse, as ArduPilot) or 3 s of flight past B, head straight for it.
 * Loiter: outside the circle a capture law steers toward the centre; on the
   circle a PD law on the radial error and radial speed (gains ``omega^2`` and
   ``2 zeta omega``, ``omega = 2 pi / T``) plus the centripetal term
@@ -79,7 +80,8 @@ def l1_waypoint(
     nu2 = _toward(ux, uy, vx, vy)  # > 0: velocity points left of the track
     nu_track = -(nu1 + nu2)
     dist_a = np.hypot(rel[:, 0], rel[:, 1])
-    behind_a = (along < 0.0) & (dist_a > l1)
+    # behind A: within 45 degrees of the track's reverse and farther than L1 (AP_L1_Control's +-135 degree arc)
+    behind_a = (dist_a > l1) & (along < -_MAX_XTRACK_SIN * np.maximum(dist_a, 1.0))
     past_b = along > ab_len + 3.0 * speed
     nu_a = _toward(vx, vy, -rel[:, 0], -rel[:, 1])
     nu_b = _toward(vx, vy, to_b[:, 0], to_b[:, 1])

@@ -179,3 +179,29 @@ def test_mission_end_switches_to_rtl(scenario):
     gcs.set_mode(10)
     text = gcs.wait(lambda x: x.get_type() == "STATUSTEXT" and "Mission complete" in x.text, timeout_s=60.0)
     assert text is not None and sim.truth().modes[0] == "RTL"
+
+
+def test_a_repeated_waypoint_is_not_chased_round_for_ever(scenario):
+    """A leg of no length is passed at once (ArduPilot's line_path_proportion), so the aircraft never
+    orbits a waypoint it cannot get within WP_RADIUS of; before, it circled it at ~120 m for good."""
+    from gcs_planner.geo import enu_to_geodetic
+
+    sim, gcs, _ = _sim(scenario)
+    sim.autopilots[0].params.set("WP_RADIUS", 5)
+    x0, y0 = (float(v) for v in sim.truth().aircraft_xyz_m[0, :2])
+    psi = float(sim.state.psi_rad[0])
+    # 120 m abeam to the left: passed by its finish line well outside WP_RADIUS
+    wp = (x0 - 120.0 * math.sin(psi), y0 + 120.0 * math.cos(psi))
+    lat, lon, _ = enu_to_geodetic(wp[0], wp[1], 0.0, lat0_deg=scenario.origin.lat_deg, lon0_deg=scenario.origin.lon_deg,
+                                  alt0_m=scenario.origin.alt_m)
+    x, y = round(float(lat) * 1e7), round(float(lon) * 1e7)
+    frame = m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    items = [m.MAVLink_mission_item_int_message(1, 1, 0, 0, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0)]
+    items += [m.MAVLink_mission_item_int_message(1, 1, s, frame, 16, 0, 1, 0, 0, 0, 0, x, y, 100.0, 0) for s in (1, 2)]
+    items += loiter_mission(scenario.origin, 1, (x0 + 1500.0, y0 + 1500.0), 200.0, 100.0)[1:]
+    items[-1].seq = 3
+    assert gcs.upload(items) == m.MAV_MISSION_ACCEPTED
+    assert gcs.set_mode(10) == m.MAV_RESULT_ACCEPTED
+    # one lap at 25 m/s and a 140 m turn takes 35 s: item 2 must be done well within two
+    reached = gcs.wait(lambda msg: msg.get_type() == "MISSION_ITEM_REACHED" and msg.seq == 2, timeout_s=70.0)
+    assert reached is not None and sim.autopilots[0].current == 3

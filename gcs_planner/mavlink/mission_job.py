@@ -9,8 +9,12 @@ station does, as one clock-driven state machine:
    later);
 2. verify by download (ArduPilot's uploads are not atomic): compare with
    :func:`~.mission_protocol.same_mission`, upload again on a mismatch;
-3. MISSION_SET_CURRENT to the first transition item, confirmed by
-   MISSION_CURRENT (falling back to MAV_CMD_DO_SET_MISSION_CURRENT);
+3. MISSION_SET_CURRENT to the first transition item, or with ``pick_first``
+   to the item it picks from the aircraft's latest position at each send
+   (the daemon passes :func:`~gcs_planner.planning.missions.first_item_ahead`,
+   so that waypoints the aircraft flew past during the upload are not flown
+   back to), confirmed by MISSION_CURRENT of that item or MISSION_ITEM_REACHED
+   of it or a later one (falling back to MAV_CMD_DO_SET_MISSION_CURRENT);
 4. AUTO (ArduPlane custom mode 10; PX4 AUTO.MISSION), unless already in it;
 5. with ``arm``: arm (an ArduPlane in AUTO then takes off with the mission's
    NAV_TAKEOFF).  Nothing here ever disarms.
@@ -21,7 +25,7 @@ from __future__ import annotations
 __all__ = ["JobResult", "MissionJob"]
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +53,8 @@ class JobResult:
     verified : bool
     notes : tuple of str
         Non-fatal problems (a refused SET_CURRENT or mode change, ...).
+    first_seq : int
+        The item made current (the last one sent), -1 when none was.
     """
 
     ok: bool
@@ -57,6 +63,7 @@ class JobResult:
     upload_s: float
     verified: bool
     notes: tuple[str, ...] = ()
+    first_seq: int = -1
 
 
 @dataclass(slots=True)
@@ -78,6 +85,9 @@ class MissionJob:
     flavour : ``ardupilot`` or ``px4``
     first_seq : int
         The item to make current (the first transition item).
+    pick_first : callable() -> int, optional
+        Called at every MISSION_SET_CURRENT (re)send: the item to make current
+        now (replaces ``first_seq``).
     mode_now : str
         The aircraft's mode when the job starts (AUTO is not re-sent).
     verify : bool
@@ -114,6 +124,7 @@ class MissionJob:
         backoff_s: Sequence[float] = (2.0, 4.0, 8.0),
         tag: Any = None,
         rtt: RttEstimator | None = None,
+        pick_first: Callable[[], int] | None = None,
     ) -> None:
         self.rtt = rtt if rtt is not None else RttEstimator()
         self.items = list(items)
@@ -122,6 +133,8 @@ class MissionJob:
         self.own_system = own_system
         self.flavour = flavour
         self.first_seq = first_seq
+        self.pick_first = pick_first
+        self._sent_current = False
         self.mode_now = mode_now
         self.verify = verify
         self.arm = arm
@@ -163,10 +176,16 @@ class MissionJob:
     def on_message(self, msg: MavMessage, now_s: float) -> list[MavMessage]:
         if self.done:
             return []
-        if self.phase == "set_current" and msg.get_type() == "MISSION_CURRENT" and msg.get_srcSystem() == self.target_system:
-            if int(msg.seq) == self.first_seq:
+        if self.phase == "set_current" and msg.get_srcSystem() == self.target_system:
+            kind = msg.get_type()
+            # confirmed by the item reported current, or by the item (or a later one) reported reached:
+            # an item reached within the tick it was made current is never reported current
+            if (kind == "MISSION_CURRENT" and int(msg.seq) == self.first_seq) or (
+                kind == "MISSION_ITEM_REACHED" and int(msg.seq) >= self.first_seq
+            ):
                 return self._mode(now_s)
-            return []
+            if kind in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
+                return []
         if self._machine is None:
             return []
         out = self._machine.on_message(msg, now_s)
@@ -263,6 +282,9 @@ class MissionJob:
         self._machine = None
         self.phase = "set_current"
         self._set_current_tries += 1
+        if self.pick_first is not None:
+            self.first_seq = int(self.pick_first())
+        self._sent_current = True
         if self._set_current_tries > self.policy.retries:
             # the message went unanswered: try the command form once
             self.phase = "set_current_cmd"
@@ -317,4 +339,5 @@ class MissionJob:
             upload_s=self._p.upload_s,
             verified=self._p.verified,
             notes=tuple(self._p.notes),
+            first_seq=self.first_seq if self._sent_current else -1,
         )

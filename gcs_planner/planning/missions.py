@@ -43,12 +43,14 @@ __all__ = [
     "MissionItem",
     "MissionSettings",
     "build_mission",
+    "first_item_ahead",
     "l1_distance_m",
     "to_degE7",
     "waypoint_positions",
 ]
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
@@ -56,7 +58,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..settings import Landing, MissionSettings
-from ..geo import enu_to_geodetic
+from ..geo import enu_to_geodetic, geodetic_to_enu
 from ..mav_enums import (
     MAV_CMD_DO_LAND_START,
     MAV_CMD_NAV_LAND,
@@ -146,6 +148,97 @@ def loiter_changed(old: LoiterKey | None, new: LoiterKey, tolerance_m: float) ->
         return True
     moved = math.hypot(old[0] - new[0], old[1] - new[1])
     return moved > tolerance_m or abs(old[2] - new[2]) > 0.5 or old[3] != new[3]
+
+
+def first_item_ahead(
+    items: Sequence[MissionItem],
+    origin: Origin,
+    position_m: tuple[float, float],
+    course_rad: float,
+    *,
+    turn_radius_m: float,
+    first_seq: int = 1,
+) -> int:
+    """The item to make current: the first transition waypoint still ahead.
+
+    A mission is planned from the pose the aircraft reported when the plan was
+    made, but it becomes current only after planning, upload and verification
+    (seconds on a slow link, 200 m of flight per 8 s at 25 m/s).  By then the
+    first waypoints may lie behind the aircraft, and an autopilot made to fly
+    to one of them turns back for it (ArduPlane flies from where it is to the
+    current item, however far behind).  Waypoint ``k`` (``NAV_WAYPOINT``, from
+    ``first_seq`` up to the first ``NAV_LOITER_UNLIM``) is passed over when
+
+    * it lies behind the aircraft's nose: ``(w_k - p) . (cos c, sin c) <= 0``;
+    * it lies inside one of the two turning circles of radius ``turn_radius_m``
+      tangent to the course at the aircraft (reaching it needs a loop); or
+    * the aircraft is past its finish line, the line through ``w_k`` square to
+      the leg from ``w_{k-1}`` (the leg into the first waypoint is not known
+      and has no such test).
+
+    The first waypoint that passes none of the tests is the answer, so the
+    rest of the path follows as planned; when every waypoint is passed over
+    the loiter item is (the loiter's capture law joins the circle from any
+    pose).  The loiter item is never passed over.
+
+    Parameters
+    ----------
+    items : sequence of MissionItem
+        The mission as uploaded (``seq`` numbered from 0).
+    origin : Origin
+        The ENU origin of ``position_m``.
+    position_m : (float, float)
+        The aircraft's position now, ENU m.
+    course_rad : float
+        Its course over ground, rad counter-clockwise from east.
+    turn_radius_m : float
+        The aircraft's tightest turn at its present speed, m (the daemon
+        passes ``turn_radius_min_m * (v / speed_max_m_s)^2``: the airframe's
+        radius is at its top speed, and at a fixed bank limit it scales with
+        the square of the speed).  Points on the plan's own first turn (at
+        ``turn_radius_min_m``) are then outside these circles.
+    first_seq : int
+        The first transition item (1 on ArduPilot after home, 0 on PX4).
+
+    Returns
+    -------
+    int
+        The ``seq`` to make current; ``first_seq`` when the mission has no
+        waypoint before its loiter, or no loiter at all.
+    """
+    nav: list[MissionItem] = []
+    for it in items[first_seq:]:
+        if it.command == MAV_CMD_NAV_LOITER_UNLIM:
+            break
+        if it.command != MAV_CMD_NAV_WAYPOINT:
+            return first_seq  # not a mission of ours (a takeoff first, ...): leave it alone
+        nav.append(it)
+    else:
+        return first_seq
+    loiter_seq = first_seq + len(nav)
+    if not nav:
+        return first_seq
+    lat = np.array([it.lat_deg for it in nav])
+    lon = np.array([it.lon_deg for it in nav])
+    e, n, _ = geodetic_to_enu(lat, lon, np.zeros(len(nav)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
+    wps = np.column_stack([np.atleast_1d(e), np.atleast_1d(n)]).astype(float)
+    p = np.asarray(position_m, dtype=float)
+    fwd = np.array([math.cos(course_rad), math.sin(course_rad)])
+    left = np.array([-fwd[1], fwd[0]])
+    r = float(turn_radius_m)
+    centres = (p + r * left, p - r * left)
+    for k, w in enumerate(wps):
+        rel = w - p
+        if float(rel @ fwd) <= 0.0:
+            continue
+        if any(math.hypot(*(w - c)) < r for c in centres):
+            continue
+        if k > 0:
+            leg = w - wps[k - 1]
+            if float(leg @ leg) > 1e-6 and float((p - w) @ leg) > 0.0:
+                continue
+        return first_seq + k
+    return loiter_seq
 
 
 def l1_distance_m(speed_m_s: float, settings: MissionSettings = MissionSettings()) -> float:
