@@ -37,7 +37,7 @@ import yaml  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from gcs_planner.config import load_scenario  # noqa: E402
+from gcs_planner.config import load_config  # noqa: E402
 from gcs_planner.mavlink.link import PymavlinkLink  # noqa: E402
 from gcs_planner.mavlink.mission_protocol import RetryPolicy, UploadMachine, run  # noqa: E402
 from gcs_planner.planning.missions import MissionItem  # noqa: E402
@@ -60,7 +60,8 @@ def main() -> None:
     base["sitl"] = {"gmti": {"rate_hz": 1.0 / args.speedup}}
     cfg = Path(tempfile.mkdtemp()) / "bench.yaml"
     cfg.write_text(yaml.safe_dump(base))
-    scenario = load_scenario(cfg)
+    config = load_config(cfg)
+    scenario = config.scenario
     port, feed_port, bench_port = _free_port(), _free_port(), _free_port()
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl.cli", str(cfg), "--listen", f"udpin:127.0.0.1:{port}", "--listen",
@@ -68,7 +69,7 @@ def main() -> None:
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     time.sleep(1.5)
-    daemon = build_daemon(scenario, connect=[f"udpout:127.0.0.1:{port}"], tracks=f"udpin:127.0.0.1:{feed_port}")
+    daemon = build_daemon(scenario, config.runtime, connect=[f"udpout:127.0.0.1:{port}"], tracks=f"udpin:127.0.0.1:{feed_port}")
     ack_ms: list[float] = []
     done_ms: list[float] = []
     tracks: list[int] = []

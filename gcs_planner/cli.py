@@ -27,10 +27,11 @@ from rich.table import Table
 
 from . import __version__
 from .cli_args import OneLineParser, bounded_int, positive_float, seed
-from .config import load_scenario
+from .config import load_config, load_scenario
 from .errors import GcsPlannerError
 from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, write_wpl_files
-from .model import Plan, Scenario
+from .model import Plan
+from .scenario import Scenario
 from .plan_json import plan_to_json
 from .planning.layout import SHARED_GROUP
 from .planning.pipeline import build_plan
@@ -256,12 +257,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     clock_kind = args.clock or "wall"
     if clock_kind == "feed" and not args.tracks:
         raise _CliError("--clock feed needs a track feed (--tracks)")
-    scenario = load_scenario(args.config)
+    config = load_config(args.config)
     live = sys.stdout.isatty() and not args.json_log
     console = make_console() if live else None
     setup_logging(json_lines=args.json_log, console=console, verbose=args.verbose)
     daemon = build_daemon(
-        scenario,
+        config.scenario,
+        config.runtime,
         connect=args.connect,
         tracks=args.tracks,
         takeoff=args.takeoff,
@@ -321,7 +323,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     if not args.minutes > 0 or not args.speedup > 0:
         raise _CliError("--minutes and --speedup must be positive")
-    scenario = load_scenario(args.config, require_vehicles=True)  # the SITL never invents an aircraft
+    config = load_config(args.config, require_vehicles=True)  # the SITL never invents an aircraft
     live = sys.stdout.isatty() and not args.json_log
     console = make_console()
     setup_logging(json_lines=args.json_log, console=console if live else None, verbose=args.verbose)
@@ -348,10 +350,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     try:
         if live:
             with Live(console=console, refresh_per_second=4, transient=False) as view:
-                result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
+                result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
                                   should_stop=stop.is_set, on_progress=progress)
         else:
-            result = run_demo(scenario, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
+            result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
                               should_stop=stop.is_set, on_progress=progress)
     finally:
         restore()

@@ -1,4 +1,6 @@
-"""Mission config: YAML -> validated :class:`~gcs_planner.model.Scenario`.
+"""Mission config: YAML -> validated :class:`Config`: the planning problem
+(:class:`~gcs_planner.scenario.Scenario`) and the runtime configuration
+(:class:`~gcs_planner.runtime_config.RuntimeConfig`).
 
 The only module that reads YAML.  Every problem is reported as
 ``FILE: key.path: problem (line N)``, all of them at once, through
@@ -11,31 +13,47 @@ rename them.
 from __future__ import annotations
 
 __all__ = [
+    "Config",
     "ConfigModel",
+    "config_from_mapping",
+    "load_config",
     "load_scenario",
     "scenario_from_mapping",
 ]
 
+import dataclasses
 import difflib
 import ipaddress
 import json
 import logging
 import math
-from collections.abc import Mapping
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NotRequired, Required, get_origin
 
 import numpy as np
 import shapely
 import shapely.geometry
 import shapely.ops
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from typing_extensions import TypedDict, is_typeddict  # pydantic needs typing_extensions' TypedDict before Python 3.12
 
 from .errors import ConfigError, ConfigProblem, GcsPlannerError, InputError
 from .mavlink.signing import load_key
 from .geo import geodetic_to_enu, heading_deg_to_course_rad
-from .model import Airframe, Area, Building, Camera, Origin, Scenario, Tracks, VehicleState
+from .model import Airframe, Area, Building, Camera, Geofence, Origin, Tracks, VehicleState
 from .settings import (
     AssignmentSettings,
     DaemonSettings,
@@ -47,16 +65,25 @@ from .settings import (
     LoiterSettings,
     MissionSettings,
     PlannerSettings,
+    SigningKeySpec,
     TransitionSettings,
 )
 from .city_io import load_mesh_file
-from .sitl_settings import SitlModel, settings_from_model
-from .planning.geofence import Geofence
+from .sitl_settings import SitlModel, SitlSettings, settings_from_model
+from .planning.geofence import fence_shape
+from .runtime_config import Config, RuntimeConfig
+from .scenario import Scenario
 from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
 _log = logging.getLogger("gcs_planner.config")
 
 # --------------------------------------------------------------------------- schema
+#
+# A settings section is validated straight into its frozen dataclass
+# (:func:`_settings`): each key is listed once, with its YAML check; a key left
+# out takes the dataclass's default.  Keys named or measured otherwise (degrees
+# in YAML, radians inside) are mapped explicitly (``renamed``).  The other
+# sections (city, vehicles, targets, geofence, link) are assembled in :func:`_build`.
 
 Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 PositiveReal = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
@@ -67,26 +94,74 @@ Point2 = tuple[Real, Real]
 Range2 = tuple[Real, Real]
 
 
+def _section(title: str, keys: Mapping[str, Any], into: Callable[[dict[str, Any]], Any]) -> Any:
+    """A YAML mapping of exactly ``keys`` (pydantic types; those in ``Required`` must be written).
+
+    pydantic validates it as a ``TypedDict`` named ``title`` and hands the dict
+    of the keys written to ``into``, whose result is the section's value.
+    """
+    fields = {k: t if get_origin(t) in (Required, NotRequired) else NotRequired[t] for k, t in keys.items()}
+    schema = TypedDict(title, fields)  # type: ignore[misc]
+    schema.__pydantic_config__ = ConfigDict(extra="forbid")  # type: ignore[attr-defined]
+    return Annotated[schema, AfterValidator(into)]
+
+
+def _settings(cls: type, /, *, renamed: Mapping[str, Callable[[Any], dict[str, Any]]] | None = None, **keys: Any) -> Any:
+    """The YAML section of the frozen dataclass ``cls``, validated straight into it.
+
+    Parameters
+    ----------
+    cls : dataclass type
+    renamed : mapping of str to callable, optional
+        Keys that are not fields of ``cls``: each function turns the key's
+        validated value into the fields it sets (``{"x_min_m": ..., ...}``).
+    **keys
+        The section's keys and their pydantic types, in the order problems are
+        reported.  A key not in ``renamed`` is a field of ``cls``, required when
+        the field has no default.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    renamed = dict(renamed or {})
+    stray = [k for k in keys if k not in fields and k not in renamed]
+    if stray or set(renamed) - set(keys):
+        raise TypeError(f"{cls.__name__}: keys {stray or sorted(set(renamed) - set(keys))} map to no field")
+    for k, f in fields.items():
+        if k in keys and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            keys[k] = Required[keys[k]]
+
+    def into(written: dict[str, Any]) -> Any:
+        kwargs: dict[str, Any] = {}
+        for k, v in written.items():
+            kwargs.update(renamed[k](v) if k in renamed else {k: v})
+        return cls(**kwargs)
+
+    return _section(f"{cls.__name__}Keys", keys, into)
+
+
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class OriginModel(_Section):
-    lat_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-90, le=90)]
-    lon_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-180, le=180)]
-    alt_m: Real = 0.0
+def _positive_extent(v: tuple[float, float]) -> tuple[float, float]:
+    if v[1] <= v[0]:
+        raise ValueError(f"[{v[0]:g}, {v[1]:g}] has no positive extent (the second value must exceed the first)")
+    return v
 
 
-class AreaModel(_Section):
-    x_m: Range2
-    y_m: Range2
+_Extent = Annotated[Range2, AfterValidator(_positive_extent)]
 
-    @field_validator("x_m", "y_m")
-    @classmethod
-    def _positive_extent(cls, v: tuple[float, float]) -> tuple[float, float]:
-        if v[1] <= v[0]:
-            raise ValueError(f"[{v[0]:g}, {v[1]:g}] has no positive extent (the second value must exceed the first)")
-        return v
+_Origin = _settings(
+    Origin,
+    lat_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-90, le=90)],
+    lon_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-180, le=180)],
+    alt_m=Real,
+)
+_Area = _settings(
+    Area,
+    x_m=Required[_Extent],
+    y_m=Required[_Extent],
+    renamed={"x_m": lambda v: {"x_min_m": v[0], "x_max_m": v[1]}, "y_m": lambda v: {"y_min_m": v[0], "y_max_m": v[1]}},
+)
 
 
 class BuildingModel(_Section):
@@ -124,17 +199,15 @@ class CityModel(_Section):
     random: RandomCityModel | None = None
 
 
-class AirframeModel(_Section):
-    speed_min_m_s: PositiveReal
-    speed_max_m_s: PositiveReal
-    turn_radius_min_m: PositiveReal
-    altitude_m: PositiveReal
-
-
-class CameraModel(_Section):
-    fov_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)]
-    range_max_m: PositiveReal
-    boresight: Literal["centroid", "max_coverage"] = "max_coverage"
+_Airframe = _settings(
+    Airframe, speed_min_m_s=PositiveReal, speed_max_m_s=PositiveReal, turn_radius_min_m=PositiveReal, altitude_m=PositiveReal
+)
+_Camera = _settings(
+    Camera,
+    fov_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)],
+    range_max_m=PositiveReal,
+    boresight=Literal["centroid", "max_coverage"],
+)
 
 
 class VehicleModel(_Section):
@@ -167,84 +240,99 @@ class RandomTargetsModel(_Section):
     margin_m: NonNegReal = 0.0
 
 
-_GROUPING_DEFAULTS = GroupingSettings()
+_Grouping = _settings(
+    GroupingSettings,
+    refine=StrictBool,
+    tolerance=PositiveReal,
+    refined_tolerance=PositiveReal,
+    max_iterations=Annotated[int, Field(strict=True, ge=1)],
+    dense_max=Annotated[int, Field(strict=True, ge=0)],
+)
+_Loiter = _settings(
+    LoiterSettings,
+    samples=Annotated[int, Field(strict=True, ge=3, le=3600)],
+    method=Literal["optimised", "paper"],
+    flight_margin_m=NonNegReal | None,
+    direction=Literal["ccw", "cw"],
+    report_paper=StrictBool,
+    layout=Literal["auto", "groups", "shared"],
+    shared_radius_max_m=PositiveReal,
+    shared_radius_step_m=PositiveReal,
+    shared_center_step_m=PositiveReal,
+    shared_hysteresis=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)],
+    phase_keeping=StrictBool,
+    phase_gain_1_s=NonNegReal,
+    phase_deadband_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)],
+)
 
 
-class GroupingModel(_Section):
-    refine: StrictBool = True
-    tolerance: PositiveReal = _GROUPING_DEFAULTS.tolerance
-    refined_tolerance: PositiveReal = _GROUPING_DEFAULTS.refined_tolerance
-    max_iterations: Annotated[int, Field(strict=True, ge=1)] = _GROUPING_DEFAULTS.max_iterations
-    dense_max: Annotated[int, Field(strict=True, ge=0)] = _GROUPING_DEFAULTS.dense_max
+def _odd(v: int) -> int:
+    if v % 2 == 0:
+        raise ValueError(f"{v} must be odd (straight, plus pairs of left and right turns)")
+    return v
 
 
-_LOITER = LoiterSettings()
-_TRANSITION = TransitionSettings()
-_ASSIGNMENT = AssignmentSettings()
-_MISSIONS = MissionSettings()
-_LANDING = Landing()
+_Tree = _section(  # planner.transition.tree: TransitionSettings' tree_* fields
+    "TreeKeys",
+    {
+        "branches": Annotated[int, Field(strict=True, ge=3, le=9), AfterValidator(_odd)],
+        "step_s": PositiveReal,
+        "horizon": Annotated[int, Field(strict=True, ge=1, le=12)],
+        "alpha": NonNegReal,
+        "cost": Literal["min_node", "path_sum"],
+        "tolerance": PositiveReal,
+        "max_time_s": PositiveReal,
+    },
+    dict,
+)
+_Transition = _settings(
+    TransitionSettings,
+    method=Literal["dubins", "tree"],
+    speed_m_s=PositiveReal | None,
+    sample_period_s=PositiveReal,
+    on_circle_tolerance_m=NonNegReal,
+    on_circle_tolerance_deg=NonNegReal,
+    tree=_Tree,
+    renamed={
+        "on_circle_tolerance_deg": lambda deg: {"on_circle_tolerance_rad": math.radians(deg)},
+        "tree": lambda tree: {f"tree_{k}": v for k, v in tree.items()},
+    },
+)
+_Assignment = _settings(
+    AssignmentSettings,
+    hysteresis_s=NonNegReal,
+    min_overlap=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)],
+    phase_tolerance_deg=NonNegReal,
+    renamed={"phase_tolerance_deg": lambda deg: {"phase_tolerance_rad": math.radians(deg)}},
+)
+_Landing = _settings(Landing, position_m=Point2, approach_m=Point2, approach_alt_m=PositiveReal)
 
 
-class LoiterModel(_Section):
-    samples: Annotated[int, Field(strict=True, ge=3, le=3600)] = _LOITER.samples
-    method: Literal["optimised", "paper"] = _LOITER.method
-    flight_margin_m: NonNegReal | None = None
-    direction: Literal["ccw", "cw"] = _LOITER.direction
-    report_paper: StrictBool = _LOITER.report_paper
-    layout: Literal["auto", "groups", "shared"] = _LOITER.layout
-    shared_radius_max_m: PositiveReal = _LOITER.shared_radius_max_m
-    shared_radius_step_m: PositiveReal = _LOITER.shared_radius_step_m
-    shared_center_step_m: PositiveReal = _LOITER.shared_center_step_m
-    shared_hysteresis: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)] = _LOITER.shared_hysteresis
-    phase_keeping: StrictBool = _LOITER.phase_keeping
-    phase_gain_1_s: NonNegReal = _LOITER.phase_gain_1_s
-    phase_deadband_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)] = _LOITER.phase_deadband_deg
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Missions:
+    """``planner.missions``: the default mission flavour, the builder's settings and PX4's landing."""
 
-
-class TreeModel(_Section):
-    branches: Annotated[int, Field(strict=True, ge=3, le=9)] = _TRANSITION.tree_branches
-    step_s: PositiveReal = _TRANSITION.tree_step_s
-    horizon: Annotated[int, Field(strict=True, ge=1, le=12)] = _TRANSITION.tree_horizon
-    alpha: NonNegReal = _TRANSITION.tree_alpha
-    cost: Literal["min_node", "path_sum"] = _TRANSITION.tree_cost
-    tolerance: PositiveReal = _TRANSITION.tree_tolerance
-    max_time_s: PositiveReal = _TRANSITION.tree_max_time_s
-
-    @field_validator("branches")
-    @classmethod
-    def _odd(cls, v: int) -> int:
-        if v % 2 == 0:
-            raise ValueError(f"{v} must be odd (straight, plus pairs of left and right turns)")
-        return v
-
-
-class TransitionModel(_Section):
-    method: Literal["dubins", "tree"] = _TRANSITION.method
-    speed_m_s: PositiveReal | None = None
-    sample_period_s: PositiveReal = _TRANSITION.sample_period_s
-    on_circle_tolerance_m: NonNegReal = _TRANSITION.on_circle_tolerance_m
-    on_circle_tolerance_deg: NonNegReal = math.degrees(_TRANSITION.on_circle_tolerance_rad)
-    tree: TreeModel = TreeModel()
-
-
-class AssignmentModel(_Section):
-    hysteresis_s: NonNegReal = _ASSIGNMENT.hysteresis_s
-    min_overlap: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)] = _ASSIGNMENT.min_overlap
-    phase_tolerance_deg: NonNegReal = math.degrees(_ASSIGNMENT.phase_tolerance_rad)
-
-
-class LandingModel(_Section):
-    position_m: Point2 = _LANDING.position_m
-    approach_m: Point2 = _LANDING.approach_m
-    approach_alt_m: PositiveReal = _LANDING.approach_alt_m
-
-
-class MissionsModel(_Section):
     flavour: Literal["ardupilot", "px4"] = "ardupilot"
-    l1_period_s: PositiveReal = _MISSIONS.l1_period_s
-    l1_damping: PositiveReal = _MISSIONS.l1_damping
-    acceptance_radius_m: NonNegReal = _MISSIONS.acceptance_radius_m
-    landing: LandingModel = LandingModel()
+    settings: MissionSettings = field(default_factory=MissionSettings)
+    landing: Landing = field(default_factory=Landing)
+
+
+def _missions(written: dict[str, Any]) -> _Missions:
+    rest = {k: v for k, v in written.items() if k not in ("flavour", "landing")}
+    return _Missions(**{k: written[k] for k in ("flavour", "landing") if k in written}, settings=MissionSettings(**rest))
+
+
+_MissionsSection = _section(
+    "MissionsKeys",
+    {
+        "flavour": Literal["ardupilot", "px4"],
+        "l1_period_s": PositiveReal,
+        "l1_damping": PositiveReal,
+        "acceptance_radius_m": NonNegReal,
+        "landing": _Landing,
+    },
+    _missions,
+)
 
 
 class GeofenceModel(_Section):
@@ -262,11 +350,11 @@ class PlannerModel(_Section):
     seed: Seed = 0
     preset: Literal["default", "paper"] = "default"
     line_of_sight: Literal["auto", "embree", "numpy", "trimesh"] = "auto"
-    grouping: GroupingModel = GroupingModel()
-    loiter: LoiterModel = LoiterModel()
-    transition: TransitionModel = TransitionModel()
-    assignment: AssignmentModel = AssignmentModel()
-    missions: MissionsModel = MissionsModel()
+    grouping: _Grouping = GroupingSettings()
+    loiter: _Loiter = LoiterSettings()
+    transition: _Transition = TransitionSettings()
+    assignment: _Assignment = AssignmentSettings()
+    missions: _MissionsSection = _Missions()
     geofence: GeofenceModel = GeofenceModel()
 
 
@@ -277,52 +365,82 @@ class LinkModel(_Section):
     require_signing: StrictBool = False
 
 
-
-class TracksModel(_Section):
-    timeout_s: PositiveReal = 10.0
-    gate_m: PositiveReal = 30.0
-    allow: list[str] | None = None
-    max_datagram_bytes: Annotated[int, Field(strict=True, ge=64, le=65_507)] = 65_507
-    rate_limit_lines_s: PositiveReal = 20_000.0
-
-    @field_validator("allow")
-    @classmethod
-    def _networks(cls, v: list[str] | None) -> list[str] | None:
-        for entry in v or []:
-            try:
-                ipaddress.ip_network(entry, strict=False)
-            except ValueError:
-                raise ValueError(f"{entry!r} is not an IP address or network") from None
-        return v
+def _networks(v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+    for entry in v or ():
+        try:
+            ipaddress.ip_network(entry, strict=False)
+        except ValueError:
+            raise ValueError(f"{entry!r} is not an IP address or network") from None
+    return v
 
 
-class DaemonModel(_Section):
-    verify_uploads: StrictBool = True
-    replan_track_change: NonNegReal = 0.3
-    replan_on_loss: StrictBool = True
-    circle_tolerance_m: NonNegReal = 15.0
-    upload_timeout_s: PositiveReal = 1.5
-    upload_retries: Annotated[int, Field(strict=True, ge=0, le=50)] = 5
-    upload_attempts: Annotated[int, Field(strict=True, ge=1, le=50)] = 4
+_Tracks = _settings(
+    TrackSettings,
+    timeout_s=PositiveReal,
+    gate_m=PositiveReal,
+    allow=Annotated[tuple[str, ...] | None, AfterValidator(_networks)],
+    max_datagram_bytes=Annotated[int, Field(strict=True, ge=64, le=65_507)],
+    rate_limit_lines_s=PositiveReal,
+)
+_Daemon = _settings(
+    DaemonSettings,
+    verify_uploads=StrictBool,
+    replan_track_change=NonNegReal,
+    replan_on_loss=StrictBool,
+    circle_tolerance_m=NonNegReal,
+    upload_timeout_s=PositiveReal,
+    upload_retries=Annotated[int, Field(strict=True, ge=0, le=50)],
+    upload_attempts=Annotated[int, Field(strict=True, ge=1, le=50)],
+)
+_Sitl = Annotated[SitlModel, AfterValidator(settings_from_model)]
+
+# planner.preset: paper selects the paper's methods for every one of these keys not written out
+_PAPER_PRESET: dict[tuple[str, ...], object] = {
+    ("planner", "grouping", "refine"): False,
+    ("planner", "loiter", "method"): "paper",
+    ("planner", "loiter", "layout"): "groups",
+    ("planner", "transition", "method"): "tree",
+    ("camera", "boresight"): "centroid",  # each camera stares at its group's centroid
+}
 
 
 class ConfigModel(_Section):
-    """The whole config file, as validated by pydantic (schema only)."""
+    """The whole config file, as validated by pydantic: the settings sections come out as their dataclasses."""
 
     name: str = "unnamed"
-    origin: OriginModel
-    area: AreaModel
+    origin: _Origin
+    area: _Area
     city: CityModel = CityModel()
-    airframe: AirframeModel
-    camera: CameraModel
+    airframe: _Airframe
+    camera: _Camera
     vehicles: list[VehicleModel] = []
     targets: list[TargetModel] = []
     targets_random: RandomTargetsModel | None = None
     planner: PlannerModel
-    sitl: SitlModel = SitlModel()
+    sitl: _Sitl = SitlSettings()
     link: LinkModel = LinkModel()
-    tracks: TracksModel = TracksModel()
-    daemon: DaemonModel = DaemonModel()
+    tracks: _Tracks = TrackSettings()
+    daemon: _Daemon = DaemonSettings()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _paper_preset(cls, data: Any) -> Any:
+        """Write the paper's value of every preset key left out (into the sections that are mappings)."""
+        planner = data.get("planner") if isinstance(data, Mapping) else None
+        if not (isinstance(planner, Mapping) and planner.get("preset") == "paper"):
+            return data
+        data = dict(data)
+        for path, value in _PAPER_PRESET.items():
+            node = data
+            for depth, key in enumerate(path[:-1]):
+                child = node.get(key, {} if depth else None)  # a missing top-level section stays missing
+                if not isinstance(child, Mapping):
+                    break
+                node[key] = child = dict(child)
+                node = child
+            else:
+                node.setdefault(path[-1], value)
+        return data
 
     @model_validator(mode="after")
     def _envelope(self) -> ConfigModel:
@@ -345,7 +463,15 @@ class _CrossFieldError(ValueError):
 
 
 def load_scenario(path: str | Path, *, require_vehicles: bool = False) -> Scenario:
-    """Read, validate and build the scenario of a config file.
+    """The planning problem of a config file: :func:`load_config`'s ``scenario``.
+
+    Same parameters, same errors as :func:`load_config`.
+    """
+    return load_config(path, require_vehicles=require_vehicles).scenario
+
+
+def load_config(path: str | Path, *, require_vehicles: bool = False) -> Config:
+    """Read, validate and build a config file: its scenario and its runtime configuration.
 
     Parameters
     ----------
@@ -358,8 +484,10 @@ def load_scenario(path: str | Path, *, require_vehicles: bool = False) -> Scenar
 
     Returns
     -------
-    Scenario
-        Targets inside buildings are dropped, with a warning in ``Scenario.warnings``.
+    Config
+        ``scenario``: the planning problem (targets inside buildings are
+        dropped, with a warning in ``Scenario.warnings``); ``runtime``: the
+        ``link``, ``tracks``, ``daemon`` and ``sitl`` sections.
 
     Raises
     ------
@@ -387,7 +515,7 @@ def load_scenario(path: str | Path, *, require_vehicles: bool = False) -> Scenar
     except yaml.YAMLError as exc:
         raise ConfigError(source, [ConfigProblem(path="", message=f"YAML error: {exc}")]) from None
     lines = _key_lines(node)
-    return scenario_from_mapping(data, source=source, base_dir=p.parent, lines=lines, require_vehicles=require_vehicles)
+    return config_from_mapping(data, source=source, base_dir=p.parent, lines=lines, require_vehicles=require_vehicles)
 
 
 def scenario_from_mapping(
@@ -398,7 +526,19 @@ def scenario_from_mapping(
     lines: Mapping[tuple[str | int, ...], int] | None = None,
     require_vehicles: bool = False,
 ) -> Scenario:
-    """Validate an already-parsed config document and build its scenario.
+    """The planning problem of an already-parsed config document: :func:`config_from_mapping`'s ``scenario``."""
+    return config_from_mapping(data, source=source, base_dir=base_dir, lines=lines, require_vehicles=require_vehicles).scenario
+
+
+def config_from_mapping(
+    data: Any,
+    *,
+    source: str = "<config>",
+    base_dir: Path | None = None,
+    lines: Mapping[tuple[str | int, ...], int] | None = None,
+    require_vehicles: bool = False,
+) -> Config:
+    """Validate an already-parsed config document and build its scenario and runtime configuration.
 
     Parameters
     ----------
@@ -432,11 +572,11 @@ def scenario_from_mapping(
                                       line=_line_of(lines, ("vehicles",)) if ("vehicles",) in lines else None))
     if problems:
         raise ConfigError(source, problems)
-    scenario = _build(cfg, base_dir or Path("."), problems, warnings, lines)
+    config = _build(cfg, base_dir or Path("."), problems, warnings, lines)
     if problems:
         raise ConfigError(source, problems)
-    assert scenario is not None
-    return scenario
+    assert config is not None
+    return config
 
 
 def _key_lines(node: yaml.Node | None) -> dict[tuple[str | int, ...], int]:
@@ -476,33 +616,45 @@ def _line_of(lines: Mapping[tuple[str | int, ...], int], loc: tuple[str | int, .
     return None
 
 
-def _model_at(loc: tuple[str | int, ...]) -> type[BaseModel] | None:
-    """The pydantic model class that owns the mapping at ``loc``."""
-    model: Any = ConfigModel
+def _known_keys(loc: tuple[str | int, ...]) -> list[str]:
+    """The keys the schema knows in the mapping at ``loc`` (a model's fields or a section's keys)."""
+    node: Any = ConfigModel
     for part in loc:
         if isinstance(part, int):
             continue
-        field = model.model_fields.get(part) if isinstance(model, type) and issubclass(model, BaseModel) else None
-        if field is None:
-            return None
-        model = _inner_model(field.annotation)
-    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+        node = _inner_schema(_schema_keys(node).get(part))
+        if node is None:
+            return []
+    return sorted(_schema_keys(node))
 
 
-def _inner_model(annotation: Any) -> Any:
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+def _schema_keys(node: Any) -> dict[str, Any]:
+    """Key -> annotation of a pydantic model or a section's ``TypedDict``."""
+    if isinstance(node, type) and issubclass(node, BaseModel):
+        return {k: f.annotation for k, f in node.model_fields.items()}
+    return dict(node.__annotations__) if is_typeddict(node) else {}
+
+
+def _inner_schema(annotation: Any) -> Any:
+    """The model or ``TypedDict`` inside an annotation (``list[...]``, ``... | None``, ``Annotated``, ``Required``)."""
+    if (isinstance(annotation, type) and issubclass(annotation, BaseModel)) or is_typeddict(annotation):
         return annotation
     for arg in getattr(annotation, "__args__", ()) or ():
-        found = _inner_model(arg)
+        found = _inner_schema(arg)
         if found is not None:
             return found
     return None
+
+
+#: a run of hex digits as long as a signing key's half or more: never echoed in a message
+_KEY_LIKE = re.compile(r"[0-9A-Fa-f]{32,}")
 
 
 def _describe(value: Any) -> str:
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
     text = json.dumps(value, default=str) if not isinstance(value, str) else repr(value)
+    text = _KEY_LIKE.sub("<hex not shown>", text)  # a signing key in the wrong place or of the wrong type
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -533,8 +685,7 @@ def _problems_from_pydantic(
         value = err.get("input")
         ctx = err.get("ctx") or {}
         if etype == "extra_forbidden":
-            owner = _model_at(loc[:-1])
-            known = sorted(owner.model_fields) if owner else []
+            known = _known_keys(loc[:-1])
             hint = difflib.get_close_matches(str(loc[-1]), known, n=1)
             msg = "unknown key" + (f" (did you mean {hint[0]}?)" if hint else f" (known keys: {', '.join(known)})")
         elif etype == "missing":
@@ -602,12 +753,11 @@ def _build(
     problems: list[ConfigProblem],
     warnings: list[str],
     lines: Mapping[tuple[str | int, ...], int],
-) -> Scenario | None:
+) -> Config | None:
     def add(loc: tuple[str | int, ...], msg: str) -> None:
         problems.append(ConfigProblem(path=_fmt_path(loc), message=msg, line=_line_of(lines, loc)))
 
-    origin = Origin(lat_deg=cfg.origin.lat_deg, lon_deg=cfg.origin.lon_deg, alt_m=cfg.origin.alt_m)
-    area = Area(x_min_m=cfg.area.x_m[0], x_max_m=cfg.area.x_m[1], y_min_m=cfg.area.y_m[0], y_max_m=cfg.area.y_m[1])
+    origin, area = cfg.origin, cfg.area
     buildings: list[Building] = [
         Building(footprint_m=np.array(b.footprint_m), height_m=b.height_m, name=f"city.buildings[{i}]")
         for i, b in enumerate(cfg.city.buildings)
@@ -646,12 +796,6 @@ def _build(
         shown = ", ".join(tall[:5]) + (f" and {len(tall) - 5} more" if len(tall) > 5 else "")
         warnings.append(f"{len(tall)} building(s) reach the flight altitude of {alt:g} m: {shown}")
 
-    airframe = Airframe(
-        speed_min_m_s=cfg.airframe.speed_min_m_s,
-        speed_max_m_s=cfg.airframe.speed_max_m_s,
-        turn_radius_min_m=cfg.airframe.turn_radius_min_m,
-        altitude_m=alt,
-    )
     vehicles = tuple(
         VehicleState(
             id=v.id,
@@ -669,40 +813,34 @@ def _build(
     fence = _geofence(cfg, area, add)
     if problems:
         return None
-    return Scenario(
+    signing_key = _signing_key(cfg.link.signing_key, base_dir, add)  # its problem is raised by the caller
+    scenario = Scenario(
         name=cfg.name,
         origin=origin,
         area=area,
         buildings=tuple(buildings),
-        airframe=airframe,
-        camera=Camera(
-            fov_deg=cfg.camera.fov_deg,
-            range_max_m=cfg.camera.range_max_m,
-            boresight=_preset(cfg.camera, "boresight", cfg.planner.preset, "centroid"),  # paper: stare at the centroid
-        ),
+        airframe=cfg.airframe,
+        camera=cfg.camera,
         vehicles=vehicles,
         targets=targets,
         planner=planner,
         warnings=tuple(warnings),
         city_mesh=mesh,
         line_of_sight_backend=cfg.planner.line_of_sight,
-        sitl=settings_from_model(cfg.sitl),
         geofence=fence,
+    )
+    runtime = RuntimeConfig(
+        sitl=cfg.sitl,
         link=LinkSettings(
             sysid=cfg.link.sysid,
             heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
-            signing_key=_signing_key(cfg.link.signing_key, base_dir, add),
+            signing_key=signing_key,
             require_signing=cfg.link.require_signing,
         ),
-        tracks=TrackSettings(
-            timeout_s=cfg.tracks.timeout_s,
-            gate_m=cfg.tracks.gate_m,
-            allow=tuple(cfg.tracks.allow) if cfg.tracks.allow is not None else None,
-            max_datagram_bytes=cfg.tracks.max_datagram_bytes,
-            rate_limit_lines_s=cfg.tracks.rate_limit_lines_s,
-        ),
-        daemon=DaemonSettings(**cfg.daemon.model_dump()),
+        tracks=cfg.tracks,
+        daemon=cfg.daemon,
     )
+    return Config(scenario=scenario, runtime=runtime)
 
 
 def _geofence(cfg: ConfigModel, area: Area, add: Any) -> Geofence | None:
@@ -720,6 +858,7 @@ def _geofence(cfg: ConfigModel, area: Area, add: Any) -> Geofence | None:
             flight = cfg.planner.loiter.flight_margin_m if cfg.planner.loiter.flight_margin_m is not None else r
             grow = g.grow_m if g.grow_m is not None else flight + r + g.margin_m
             fence = Geofence.from_area(area, grow_m=grow, alt_min_m=lo, alt_max_m=hi, margin_m=g.margin_m)
+        fence_shape(fence)  # refuse a bad fence now, with the stage's message
     except InputError as exc:
         add((*loc, "polygon_m" if g.polygon_m is not None else "alt_max_m"), str(exc))
         return None
@@ -731,85 +870,32 @@ def _geofence(cfg: ConfigModel, area: Area, add: Any) -> Geofence | None:
     return fence
 
 
-def _signing_key(spec: str | None, base_dir: Path, add: Any) -> str | None:
-    """Check the signing key now (64 hex characters or a readable file), keep the spec."""
+def _signing_key(spec: str | None, base_dir: Path, add: Any) -> SigningKeySpec | None:
+    """Check the signing key now (64 hex characters or a readable file), keep the spec, redacted."""
     if spec is None:
         return None
     candidate = spec if len(spec) == 64 or Path(spec).is_absolute() else str(base_dir / spec)
     try:
-        load_key(candidate if Path(candidate).exists() else spec)
+        key = load_key(candidate if Path(candidate).exists() else spec)
     except GcsPlannerError as exc:
         add(("link", "signing_key"), str(exc))
         return None
-    return candidate if Path(candidate).exists() else spec
-
-
-def _preset(section: BaseModel, key: str, preset: str, paper_value: object) -> Any:
-    """A key's value: as written, else the preset's (``paper``), else the default."""
-    if preset == "paper" and key not in section.model_fields_set:
-        return paper_value
-    return getattr(section, key)
+    return SigningKeySpec(candidate if Path(candidate).exists() else spec, fingerprint=key.fingerprint)
 
 
 def _planner_settings(p: PlannerModel) -> PlannerSettings:
-    """``planner.preset: paper`` selects the paper's methods for every key not written out."""
-    g, lo, tr, asg, mi = p.grouping, p.loiter, p.transition, p.assignment, p.missions
+    """``planner:``'s settings: its sections as validated, and the keys that sit elsewhere in the YAML."""
     return PlannerSettings(
         groups=p.groups,
         regroup_period_s=p.regroup_period_s,
         seed=p.seed,
-        flavour=mi.flavour,
-        grouping=GroupingSettings(
-            refine=_preset(g, "refine", p.preset, False),
-            tolerance=g.tolerance,
-            refined_tolerance=g.refined_tolerance,
-            max_iterations=g.max_iterations,
-            dense_max=g.dense_max,
-        ),
-        loiter=LoiterSettings(
-            samples=lo.samples,
-            method=_preset(lo, "method", p.preset, "paper"),
-            flight_margin_m=lo.flight_margin_m,
-            direction=lo.direction,
-            report_paper=lo.report_paper,
-            layout=_preset(lo, "layout", p.preset, "groups"),
-            shared_radius_max_m=lo.shared_radius_max_m,
-            shared_radius_step_m=lo.shared_radius_step_m,
-            shared_center_step_m=lo.shared_center_step_m,
-            shared_hysteresis=lo.shared_hysteresis,
-            phase_keeping=lo.phase_keeping,
-            phase_gain_1_s=lo.phase_gain_1_s,
-            phase_deadband_deg=lo.phase_deadband_deg,
-        ),
-        transition=TransitionSettings(
-            method=_preset(tr, "method", p.preset, "tree"),
-            speed_m_s=tr.speed_m_s,
-            sample_period_s=tr.sample_period_s,
-            on_circle_tolerance_m=tr.on_circle_tolerance_m,
-            on_circle_tolerance_rad=math.radians(tr.on_circle_tolerance_deg),
-            tree_branches=tr.tree.branches,
-            tree_step_s=tr.tree.step_s,
-            tree_horizon=tr.tree.horizon,
-            tree_alpha=tr.tree.alpha,
-            tree_cost=tr.tree.cost,
-            tree_tolerance=tr.tree.tolerance,
-            tree_max_time_s=tr.tree.max_time_s,
-        ),
-        assignment=AssignmentSettings(
-            hysteresis_s=asg.hysteresis_s,
-            min_overlap=asg.min_overlap,
-            phase_tolerance_rad=math.radians(asg.phase_tolerance_deg),
-        ),
-        missions=MissionSettings(
-            l1_period_s=mi.l1_period_s,
-            l1_damping=mi.l1_damping,
-            acceptance_radius_m=mi.acceptance_radius_m,
-        ),
-        landing=Landing(
-            position_m=mi.landing.position_m,
-            approach_m=mi.landing.approach_m,
-            approach_alt_m=mi.landing.approach_alt_m,
-        ),
+        grouping=p.grouping,
+        loiter=p.loiter,
+        transition=p.transition,
+        assignment=p.assignment,
+        flavour=p.missions.flavour,
+        missions=p.missions.settings,
+        landing=p.missions.landing,
         fence=FenceSettings(action=p.geofence.action),
     )
 
@@ -904,6 +990,11 @@ def _geojson_buildings(path: Path, origin: Origin, add: Any, warn: Any) -> list[
                 skipped.append(f"{name.removeprefix('geojson ')}: empty polygon")
                 continue
             enu = shapely.transform(poly, lambda lonlat: _lonlat_to_enu(lonlat, origin))
+            if enu.interiors and not enu.is_valid:  # a hole outside, or a crossed shell: cutting would hide it
+                why = re.fullmatch(r"(.*)\[(\S+) (\S+)\]", shapely.is_valid_reason(enu))
+                at = f"{why[1]} at ENU ({float(why[2]):.1f}, {float(why[3]):.1f}) m" if why else shapely.is_valid_reason(enu)
+                skipped.append(f"{name.removeprefix('geojson ')}: not a valid polygon with holes ({at})")
+                continue
             pieces = _hole_free(enu)
             for k, piece in enumerate(pieces):
                 fp = np.asarray(piece.exterior.coords, dtype=float)[:, :2]

@@ -47,7 +47,8 @@ from .mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CM
 from .mavlink.mission_job import MissionJob
 from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
 from .mavlink.vehicle import CommandMachine
-from .model import Plan, Scenario, VehicleState
+from .model import Plan, VehicleState
+from .scenario import Scenario
 from .planning.geofence import check_mission
 from .planning.missions import MissionItem, first_item_ahead, loiter_changed, loiter_key
 from .planning.phasing import SPEED_STEP_M_S, plan_speeds

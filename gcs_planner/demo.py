@@ -32,12 +32,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .daemon import VehicleStatus
-from .model import Scenario
-from .planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
+from .runtime_config import RuntimeConfig
+from .scenario import Scenario
+from .planning.camera import judge_visible, point_cameras
 from .runtime import build_daemon
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from .planning.line_of_sight import LineOfSight
 
 _log = logging.getLogger("gcs_planner.demo")
 
@@ -116,6 +119,7 @@ def _free_port() -> int:
 
 def run_demo(
     scenario: Scenario,
+    runtime: RuntimeConfig,
     *,
     minutes: float,
     speedup: float,
@@ -124,6 +128,9 @@ def run_demo(
     on_progress: Callable[[DemoProgress], None] | None = None,
 ) -> DemoResult:
     """Fly the scenario for ``minutes`` of simulated time; returns the summary.
+
+    ``runtime`` gives the SITL (``sitl``: start states, targets, GMTI) and the
+    ground station's link, track and daemon settings.
 
     ``on_progress`` is called once per simulated second, between the daemon's
     steps (:class:`DemoProgress`).
@@ -138,12 +145,13 @@ def run_demo(
     from sitl.sim import Simulation, run  # noqa: PLC0415
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    sim = Simulation(scenario, scenario.sitl, world=True, speedup=speedup)
+    sim = Simulation(scenario, runtime.sitl, world=True, speedup=speedup)
     mav_port, feed_port = _free_port(), _free_port()
     open_endpoints(sim, listens=[f"udpin:127.0.0.1:{mav_port}"], layout="shared")
     sim.add_feed(open_feed(f"udp:127.0.0.1:{feed_port}"))
     daemon = build_daemon(
         scenario,
+        runtime,
         connect=[f"udpout:127.0.0.1:{mav_port}"],
         tracks=f"udpin:127.0.0.1:{feed_port}",
         plan_out=out_dir / "plans",
@@ -237,21 +245,16 @@ def run_demo(
     return result
 
 
-def _sample_visible(s: _Sample, scenario: Scenario, los: object) -> float | None:
-    """One second's visible fraction (None: no target inside the area)."""
+def _sample_visible(s: _Sample, scenario: Scenario, los: LineOfSight) -> float | None:
+    """One second's visible fraction (None: no target inside the area), pointed and judged
+    as the Monte Carlo does (:func:`point_cameras`, :func:`judge_visible`)."""
     inside = scenario.area.contains(s.targets_xy)
-    n = int(inside.sum())
-    if n == 0:
+    if not inside.any():
         return None
-    tgt = np.column_stack([s.targets_xy[inside], np.zeros(n)])
-    if scenario.camera.boresight == "max_coverage" and len(s.known_xy):
-        known = np.column_stack([s.known_xy, np.zeros(len(s.known_xy))])
-        bore = boresight_max_coverage(s.uav_xyz, known, scenario.camera, los=los, joint=True)
-    else:
-        aim = np.where(np.isnan(s.aims), s.uav_xyz[:, :2], s.aims)  # unassigned: look straight down
-        bore = boresight_towards(s.uav_xyz, np.column_stack([aim, np.zeros(len(aim))]))
-    seen = camera_visible(los, s.uav_xyz, bore, tgt, scenario.camera).any(axis=0)  # type: ignore[arg-type]
-    return float(seen.mean())
+    # the ground station's picture: its tracks inside the area, and the plan's centroid of each
+    # vehicle's group (NaN: unassigned, looks straight down)
+    bore = point_cameras(s.uav_xyz, scenario.camera, los=los, area=scenario.area, picture_xy=s.known_xy, aims_xy=s.aims)
+    return float(judge_visible(los, s.uav_xyz, bore, s.targets_xy[inside], scenario.camera).mean())
 
 
 def _vehicles(samples: list[_Sample], sysids: list[int], daemon: object) -> tuple[DemoVehicle, ...]:

@@ -2,7 +2,7 @@
 GeoJSON and a PNG of the scene.
 
 An edge module: it writes files and draws with matplotlib (the Agg canvas,
-no global backend switch).  Inputs are plain: the :class:`~gcs_planner.model.Scenario`,
+no global backend switch).  Inputs are plain: the :class:`~gcs_planner.scenario.Scenario`,
 the grouped :class:`~gcs_planner.model.Tracks` and :class:`~gcs_planner.model.Grouping`,
 one circle per group (anything with ``center_m``, ``radius_m``, ``altitude_m``,
 ``direction``), the :class:`~gcs_planner.planning.transition.Transition` list
@@ -13,7 +13,8 @@ File formats:
 * ``.plan``: QGroundControl's JSON plan (``fileType: "Plan"``, mission
   ``version 2``), one per vehicle.  Items are ``SimpleItem`` with
   ``params = [p1, p2, p3, p4, lat_deg, lon_deg, alt_m]`` and the float frames
-  (``MAV_FRAME_GLOBAL_RELATIVE_ALT`` for the ``_INT`` one); an ArduPilot home
+  (``MAV_FRAME_GLOBAL_RELATIVE_ALT`` for the ``_INT`` one, by
+  :data:`~gcs_planner.mav_enums.FLOAT_FRAME_OF`); an ArduPilot home
   item becomes ``plannedHomePosition`` instead of an item.
 * ``.waypoints``: ``QGC WPL 110``, tab-separated ``seq current frame command
   p1 p2 p3 p4 lat lon alt autocontinue``, what MAVProxy's ``wp load`` and
@@ -55,22 +56,20 @@ from .geo import enu_to_geodetic
 from .mav_enums import (
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_AUTOPILOT_PX4,
+    FLOAT_FRAME_OF,
     MAV_FRAME_GLOBAL,
-    MAV_FRAME_GLOBAL_INT,
-    MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_TYPE_FIXED_WING,
 )
-from .model import Grouping, Origin, Scenario, Tracks
+from .model import Grouping, Origin, Tracks
+from .scenario import Scenario
 from .planning.missions import Flavour, MissionItem
 from .planning.transition import CircleLike, Transition
 
-_FLOAT_FRAME = {MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT}
 _CIRCLE_VERTICES = 72
 
 
 def _float_frame(frame: int) -> int:
-    return _FLOAT_FRAME.get(frame, frame)
+    return FLOAT_FRAME_OF.get(frame, frame)
 
 
 def _has_home(items: Sequence[MissionItem], flavour: Flavour) -> bool:

@@ -1,6 +1,16 @@
 """The plan model: frozen dataclasses that flow one way through the pipeline.
 
-tracks -> groups -> circles -> assignments -> transitions -> mission items.
+tracks -> groups -> circles -> layout -> assignments -> transitions -> mission
+items -> geofence check -> plan.
+
+Every value passed between the planning stages is defined here; the stage
+modules (:mod:`gcs_planner.planning`) import the model, never the other way
+round.  This module imports the standard library and numpy only: nothing else
+of the package (not the settings, not the errors), no shapely, no trimesh.
+Checks that need more (a geofence polygon's validity, with shapely) belong to
+the stage that uses the value (:func:`gcs_planner.planning.geofence.fence_shape`).
+The planning problem that holds these values with the planner's settings is
+:class:`gcs_planner.scenario.Scenario`.
 
 All positions are local ENU metres about the scenario's origin; courses are
 radians counter-clockwise from east (see :mod:`gcs_planner.geo`).  Classes that
@@ -11,35 +21,49 @@ read-only on construction so the frozen promise holds for the contents too.
 from __future__ import annotations
 
 __all__ = [
+    "NO_TARGETS_GROUP",
+    "SHARED_GROUP",
     "Airframe",
     "Area",
+    "Assignment",
+    "AssignmentResult",
     "Building",
     "Camera",
+    "CircleLike",
+    "CircleOverlap",
+    "CircleSpec",
+    "ClipResult",
+    "FenceProblem",
+    "FleetLayout",
+    "Geofence",
     "Group",
     "Grouping",
+    "LoiterCircle",
+    "LoiterPlan",
+    "MissionItem",
     "Origin",
     "Plan",
-    "Scenario",
+    "ProblemKind",
+    "StartSituation",
     "Tracks",
+    "Transition",
     "VehicleState",
+    "circle_name",
+    "group_label",
 ]
 
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from .settings import DaemonSettings, LinkSettings, PlannerSettings, TrackSettings
-from .sitl_settings import SitlSettings
-
-if TYPE_CHECKING:  # the plan's later stages are defined by the modules that compute them
-    import trimesh
-
-    from .planning.assign import AssignmentResult
-    from .planning.geofence import Geofence
-    from .planning.loiter import CircleOverlap, LoiterCircle
-    from .planning.missions import MissionItem
-    from .planning.transition import Transition
+Direction = Literal["cw", "ccw"]
+TransitionMethod = Literal["dubins", "tree"]
+#: How a start pose lies against its circle (:mod:`gcs_planner.planning.transition`).
+StartSituation = Literal["on_circle", "wrong_way", "inside", "outside"]
+#: What a :class:`FenceProblem` is about.
+ProblemKind = Literal["circle", "circle_altitude", "transition", "item", "item_altitude"]
+_MAV_MISSION_TYPE_MISSION = 0  # MAV_MISSION_TYPE_MISSION (gcs_planner.mav_enums; tests/test_architecture.py checks)
 
 
 def _frozen_array(value: object, dtype: type, shape_tail: tuple[int, ...]) -> np.ndarray:
@@ -274,27 +298,434 @@ class Grouping:
         return out
 
 
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Scenario:
-    """Everything a planning run needs, validated and in local ENU metres."""
+# --------------------------------------------------------------------------- stage results
 
-    name: str
-    origin: Origin
-    area: Area
-    buildings: tuple[Building, ...]
-    airframe: Airframe
-    camera: Camera
-    vehicles: tuple[VehicleState, ...]
-    targets: Tracks
-    planner: PlannerSettings
+
+# group ids that are not a group of targets (LoiterCircle.group, Assignment.group_id)
+
+SHARED_GROUP = -2
+"""Group id of the shared circle (every vehicle flies it; no single group owns it)."""
+
+NO_TARGETS_GROUP = -1
+"""Group id of the circle over the area's centre planned when there are no targets ("idle")."""
+
+
+def group_label(group: int) -> str:
+    """A group as an operator reads it: its id, ``shared`` (:data:`SHARED_GROUP`) or ``idle`` (:data:`NO_TARGETS_GROUP`)."""
+    if group == SHARED_GROUP:
+        return "shared"
+    if group == NO_TARGETS_GROUP:
+        return "idle"
+    return str(int(group))
+
+
+def circle_name(group: int) -> str:
+    """The loiter circle of a group in a sentence: ``loiter circle of group 3``, ``shared loiter circle``."""
+    if group in (SHARED_GROUP, NO_TARGETS_GROUP):
+        return f"{group_label(group)} loiter circle"
+    return f"loiter circle of group {int(group)}"
+
+
+class CircleLike(Protocol):
+    """What the transition, assignment and mission code need of a loiter circle."""
+
+    @property
+    def center_m(self) -> tuple[float, float] | np.ndarray: ...  # (2,) ENU m
+
+    @property
+    def radius_m(self) -> float: ...
+
+    @property
+    def altitude_m(self) -> float: ...  # above the origin / home
+
+    @property
+    def direction(self) -> str: ...  # "cw" or "ccw"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CircleSpec:
+    """A plain loiter circle (any object with these attributes will do).
+
+    Attributes
+    ----------
+    center_m : (float, float), ENU m
+    radius_m : float, m
+    altitude_m : float, m above home
+    direction : "cw" or "ccw"
+    """
+
+    center_m: tuple[float, float]
+    radius_m: float
+    altitude_m: float
+    direction: Direction = "ccw"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoiterCircle:
+    """The loiter circle chosen for one group.
+
+    Attributes
+    ----------
+    group : int
+        The group's id.
+    center_m : (float, float), ENU m
+    radius_m : float, m
+        ``airframe.turn_radius_min_m``.
+    altitude_m : float, m
+    direction : {"ccw", "cw"}
+    visibility : float
+        V at the chosen centre, in [0, 1].
+    visibility_centroid : float
+        V of the circle centred on the group's centroid.
+    visibility_paper : float or None
+        V at the paper method's centre (None when it was not run).
+    center_paper_m : (float, float) or None, ENU m
+        The paper method's centre.
+    mean_slant_range_m : float, m
+        Mean UAV-target distance (3-D, UAV at ``altitude_m``, targets on the
+        ground) over the K circle points and the targets in the objective
+        (:func:`~gcs_planner.planning.loiter.mean_slant_range`); at least ``altitude_m``.  NaN when the
+        objective has no targets.
+    aim_m : (float, float), ENU m
+        Where the camera is aimed (the centroid of the targets in the objective).
+    n_targets : int
+        Targets in the objective (the group's targets on free ground).
+    evaluations : int
+        Centres whose V (full or screening) was computed.
+    """
+
+    group: int
+    center_m: tuple[float, float]
+    radius_m: float
+    altitude_m: float
+    direction: Literal["ccw", "cw"]
+    visibility: float
+    visibility_centroid: float
+    visibility_paper: float | None
+    center_paper_m: tuple[float, float] | None
+    mean_slant_range_m: float
+    aim_m: tuple[float, float]
+    n_targets: int
+    evaluations: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CircleOverlap:
+    """Two circles closer than the sum of their radii.
+
+    Attributes
+    ----------
+    groups : (int, int)
+        The two groups' ids, ascending.
+    distance_m : float, m
+        Distance between the centres.
+    """
+
+    groups: tuple[int, int]
+    distance_m: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoiterPlan:
+    """Circles for all groups.
+
+    Attributes
+    ----------
+    circles : tuple of LoiterCircle
+        In the order of the groups given.
+    overlaps : tuple of CircleOverlap
+    warnings : tuple of str
+    """
+
+    circles: tuple[LoiterCircle, ...]
+    overlaps: tuple[CircleOverlap, ...]
     warnings: tuple[str, ...] = ()
-    city_mesh: trimesh.Trimesh | None = None
-    line_of_sight_backend: str = "auto"
-    sitl: SitlSettings = field(default_factory=SitlSettings)
-    geofence: Geofence | None = None
-    link: LinkSettings = field(default_factory=LinkSettings)
-    tracks: TrackSettings = field(default_factory=TrackSettings)
-    daemon: DaemonSettings = field(default_factory=DaemonSettings)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetLayout:
+    """The layout chosen for the fleet.
+
+    Attributes
+    ----------
+    kind : {"groups", "shared"}
+    circles : tuple of LoiterCircle
+        The per-group circles, or the one shared circle (group :data:`~gcs_planner.planning.layout.SHARED_GROUP`,
+        its ``visibility`` the fleet's ``F``).
+    visibility_groups : float or None
+        ``F`` of the per-group circles (None when not scored).
+    visibility_shared : float or None
+        ``F`` of the shared circle flown or proposed (None when not scored).
+    kept : bool
+        The previous plan's shared circle was kept (hysteresis).
+    """
+
+    kind: Literal["groups", "shared"]
+    circles: tuple[LoiterCircle, ...]
+    visibility_groups: float | None
+    visibility_shared: float | None
+    kept: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Assignment:
+    """One vehicle's group.
+
+    Attributes
+    ----------
+    vehicle_id : int
+    group_id : int
+    slot : int
+        Position among the vehicles sharing the group's circle (0 leads).
+    n_sharing : int
+        How many vehicles share the circle.
+    join_angle_rad : float or None
+        Join point to plan the transition to (polar angle about the centre,
+        ``[0, 2 pi)``); ``None`` for the optimal join (slot 0).
+    phase_rad : float
+        Loiter phase ``psi`` (module docstring) of the planned join, ``[0, 2 pi)``.
+    transition_time_s : float, s
+        Time of the planned (Dubins) transition.
+    phase_error_rad : float, rad
+        How far the planned join's phase misses the even spacing (0 for slot 0).
+    continued : bool
+        The group continues the vehicle's previous group (by target overlap).
+    """
+
+    vehicle_id: int
+    group_id: int
+    slot: int
+    n_sharing: int
+    join_angle_rad: float | None
+    phase_rad: float
+    transition_time_s: float
+    phase_error_rad: float
+    continued: bool
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class AssignmentResult:
+    """The assignment of one planning cycle.
+
+    Attributes
+    ----------
+    assignments : tuple of Assignment
+        One per vehicle, in the order of the vehicles given.
+    unplanned_groups : tuple of int
+        Groups no vehicle was assigned (more groups than vehicles).
+    times_s : (n_vehicles, n_groups) float, s
+        Optimal transition time of every vehicle to every group's circle.
+    total_time_s : float, s
+        Sum of the planned transition times.
+    warnings : tuple of str
+    """
+
+    assignments: tuple[Assignment, ...]
+    unplanned_groups: tuple[int, ...]
+    times_s: np.ndarray
+    total_time_s: float
+    warnings: tuple[str, ...] = ()
+
+    def by_vehicle(self) -> dict[int, Assignment]:
+        return {a.vehicle_id: a for a in self.assignments}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Transition:
+    """One vehicle's path onto its circle.
+
+    Attributes
+    ----------
+    vehicle_id : int
+    method : "dubins" or "tree"
+    join_time_s : float, s
+        Time from now to the join (the last state).
+    states : (T, 5) float
+        Columns ``t_s, x_m, y_m, course_rad, speed_m_s``: every
+        ``sample_period_s`` from 0, then the join instant; course unwrapped
+        along the path.
+    pieces : (K, 2) float
+        The path as constant-curvature pieces, columns ``length_m,
+        curvature_1_m`` (+ turns left), from the first state.
+    join_angle_rad : float
+        Polar angle of the last state about the circle's centre, ``[0, 2 pi)``.
+    start : str
+        The start situation (:data:`StartSituation`; :mod:`gcs_planner.planning.transition`).
+    converged : bool
+        Whether the path ends on the circle in the loiter direction.
+    word : str
+        The Dubins word (``"RSL"``), ``""`` for a tree path or an instant join.
+    """
+
+    vehicle_id: int
+    method: TransitionMethod
+    join_time_s: float
+    states: np.ndarray
+    pieces: np.ndarray
+    join_angle_rad: float
+    start: StartSituation
+    converged: bool
+    word: str = ""
+
+    def __post_init__(self) -> None:
+        for name in ("states", "pieces"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def speed_m_s(self) -> float:
+        return float(self.states[0, 4])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionItem:
+    """One mission item with the fields of MAVLink's MISSION_ITEM_INT.
+
+    Attributes
+    ----------
+    seq : int
+    frame : int
+        ``MAV_FRAME``.
+    command : int
+        ``MAV_CMD``.
+    current, autocontinue : int (0 or 1)
+    param1, param2, param3, param4 : float
+    x, y : int
+        Latitude and longitude, degrees x 1e7 (0 where unused).
+    z : float
+        Altitude, m (relative to home in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``).
+    mission_type : int
+        ``MAV_MISSION_TYPE``.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = _MAV_MISSION_TYPE_MISSION
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x * 1e-7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y * 1e-7
+
+    def to_json(self) -> dict[str, Any]:
+        """The item as a JSON-ready dict (the plan JSON's ``missions[].items[]``)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Geofence:
+    """A horizontal polygon and an altitude band, local ENU metres.
+
+    The value only: the geometry (is the polygon simple, how far is a point
+    from the boundary, does a circle fit) is
+    :mod:`gcs_planner.planning.geofence`'s, which checks the fence before it
+    measures anything (:func:`~gcs_planner.planning.geofence.fence_shape`) and
+    raises :class:`~gcs_planner.errors.InputError` for a bad one.
+
+    Attributes
+    ----------
+    polygon_m : (k, 2) float, ENU m
+        A simple polygon (either orientation, not closed: the last vertex is
+        joined to the first), at least 3 vertices, non-zero area.
+    alt_min_m, alt_max_m : float, m above the origin
+    margin_m : float, m
+        Keep this far inside the polygon.
+    """
+
+    polygon_m: np.ndarray
+    alt_min_m: float
+    alt_max_m: float
+    margin_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        poly = np.array(self.polygon_m, dtype=float, copy=True)
+        poly.setflags(write=False)
+        object.__setattr__(self, "polygon_m", poly)
+
+    @classmethod
+    def box(
+        cls, x_m: tuple[float, float], y_m: tuple[float, float], *, alt_min_m: float, alt_max_m: float, margin_m: float = 0.0
+    ) -> Geofence:
+        """An axis-aligned box ``[x_min, x_max] x [y_min, y_max]``."""
+        (x0, x1), (y0, y1) = x_m, y_m
+        return cls(polygon_m=np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), alt_min_m=alt_min_m, alt_max_m=alt_max_m, margin_m=margin_m)
+
+    @classmethod
+    def from_area(cls, area: Area, *, grow_m: float, alt_min_m: float, alt_max_m: float, margin_m: float = 0.0) -> Geofence:
+        """The operational area grown by ``grow_m`` on every side (the default fence)."""
+        g = area.grown(grow_m)
+        return cls.box((g.x_min_m, g.x_max_m), (g.y_min_m, g.y_max_m), alt_min_m=alt_min_m, alt_max_m=alt_max_m, margin_m=margin_m)
+
+    def altitude_ok(self, alt_m: float | np.ndarray) -> np.ndarray:
+        """Whether altitudes (m above the origin) are inside the band, to 1e-9 m; same shape as ``alt_m``, bool."""
+        a = np.asarray(alt_m, dtype=float)
+        return (a >= self.alt_min_m - 1e-9) & (a <= self.alt_max_m + 1e-9)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FenceProblem:
+    """One way a plan breaks the fence.
+
+    Attributes
+    ----------
+    kind : "circle", "circle_altitude", "transition", "item" or "item_altitude"
+    vehicle_id : int or None
+        None for a circle no vehicle is assigned to yet.
+    group : int or None
+        The circle's group, for circle problems.
+    seq : int or None
+        The mission item, for item problems; the state index for transitions.
+    position_m : (float, float) or None, ENU m
+    excess_m : float, m
+        How far it is out (horizontally: beyond boundary - margin, including a
+        loiter radius; vertically: beyond the band).
+    message : str
+        One line for the log.
+    """
+
+    kind: ProblemKind
+    vehicle_id: int | None
+    group: int | None
+    seq: int | None
+    position_m: tuple[float, float] | None
+    excess_m: float
+    message: str
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ClipResult:
+    """The outcome of :func:`clip_circle`.
+
+    Attributes
+    ----------
+    circle : LoiterCircle or None
+        The circle inside the fence (the input when it already was); None when
+        no position fits it.
+    moved_m : float, m
+        How far the centre moved.
+    altitude_changed : bool
+    message : str
+        One line for the log (empty when nothing changed).
+    """
+
+    circle: LoiterCircle | None
+    moved_m: float
+    altitude_changed: bool
+    message: str
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

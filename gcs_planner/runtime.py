@@ -1,4 +1,4 @@
-"""Assembling a running ground station from a scenario and connection strings.
+"""Assembling a running ground station from a scenario, its runtime configuration and connection strings.
 
 The CLI (``gcs-planner --connect ...``), ``demo`` and the end-to-end tests
 build the daemon the same way, here: links, the track source, the track
@@ -28,7 +28,9 @@ from .mavlink.link import Link, PymavlinkLink
 from .mavlink.mission_protocol import RetryPolicy
 from .mavlink.signing import SignatureVerifier, SigningPolicy, load_key
 from .mavlink.tlog import TlogWriter
-from .model import Plan, Scenario
+from .model import Plan
+from .runtime_config import RuntimeConfig
+from .scenario import Scenario
 from .plan_json import plan_to_json
 from .tracks.feed import TrackIngest, open_track_source
 from .tracks.table import TrackTable, TrackTableSettings
@@ -146,6 +148,7 @@ def write_plan_json(scenario: Scenario) -> Callable[[Path, Plan], None]:
 
 def build_daemon(
     scenario: Scenario,
+    runtime: RuntimeConfig,
     *,
     connect: Sequence[str] = (),
     links: Sequence[Link] = (),
@@ -160,6 +163,10 @@ def build_daemon(
 ) -> Daemon:
     """A daemon over ``connect`` (connection strings) and/or ready ``links``.
 
+    ``scenario`` is the planning problem; ``runtime`` gives the link identity
+    and signing key (``link``), the track feed (``tracks``) and the planning
+    loop (``daemon``) settings (its ``sitl`` is not used here).
+
     ``clock`` is the daemon's clock (:func:`make_clock`); a :class:`FeedClock`
     is also handed to the track ingest, which advances it with every record.
 
@@ -169,7 +176,8 @@ def build_daemon(
         A connection string or track source that cannot be opened (the links
         already opened are closed again).
     """
-    own = sysid if sysid is not None else scenario.link.sysid
+    link_settings = runtime.link
+    own = sysid if sysid is not None else link_settings.sysid
     opened: list[Link] = []
     writer = None
     source = None
@@ -180,7 +188,7 @@ def build_daemon(
             except LinkError as exc:  # name the option, as the track feed's errors do
                 raise LinkError(f"--connect {exc}") from exc.__cause__
         if tracks:
-            t = scenario.tracks
+            t = runtime.tracks
             source = open_track_source(tracks, max_datagram_bytes=t.max_datagram_bytes)
         if tlog:
             writer = TlogWriter(tlog, wallclock)
@@ -193,15 +201,15 @@ def build_daemon(
     all_links = [*opened, *links]
     if not all_links:
         raise LinkError("no link: give at least one --connect")
-    if scenario.link.signing_key:
-        key = load_key(scenario.link.signing_key)
+    if link_settings.signing_key is not None:
+        key = load_key(link_settings.signing_key.reveal())
         verifier = SignatureVerifier(key, wall_clock=wallclock)  # one for all links: a replay on any is caught
         for i, link in enumerate(opened):
-            link.enable_signing(SigningPolicy(key=key, require=scenario.link.require_signing, link_id=i % 256), verifier=verifier)
-        _log.info("MAVLink signing on (key %s)%s", key.fingerprint, ", unsigned messages dropped" if scenario.link.require_signing else "")
-    d = scenario.daemon
-    fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=scenario.link.heartbeat_timeout_s, tlog=writer)
-    t = scenario.tracks
+            link.enable_signing(SigningPolicy(key=key, require=link_settings.require_signing, link_id=i % 256), verifier=verifier)
+        _log.info("MAVLink signing on (key %s)%s", key.fingerprint, ", unsigned messages dropped" if link_settings.require_signing else "")
+    d = runtime.daemon
+    fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=link_settings.heartbeat_timeout_s, tlog=writer)
+    t = runtime.tracks
     table = TrackTable(TrackTableSettings(timeout_s=t.timeout_s, gate_m=t.gate_m))
     ingest = TrackIngest(scenario.origin, table, allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s,
                          feed_clock=clock if isinstance(clock, FeedClock) else None)

@@ -17,6 +17,7 @@ __all__ = [
     "LoiterSettings",
     "MissionSettings",
     "PlannerSettings",
+    "SigningKeySpec",
     "TrackSettings",
     "TransitionSettings",
 ]
@@ -342,6 +343,64 @@ class PlannerSettings:
     fence: FenceSettings = field(default_factory=FenceSettings)
 
 
+class SigningKeySpec:
+    """Where the MAVLink 2 signing key is: 64 hex characters inline, or a file holding them.
+
+    A secret: ``repr`` and ``str`` show only the key's fingerprint
+    (``<signing key 1a2b3c4d>``, :attr:`gcs_planner.mavlink.signing.SigningKey.fingerprint`),
+    never the text; :meth:`reveal` gives the text to the code that loads the
+    key (:func:`gcs_planner.mavlink.signing.load_key`).  Not a dataclass, so
+    ``dataclasses.asdict`` of the settings holding it does not unpack it, and
+    JSON refuses it.
+
+    Parameters
+    ----------
+    spec : str
+        The inline key or the file's path.
+    fingerprint : str
+        The key's fingerprint, when known (the config loader checks the key and
+        passes it); empty otherwise.
+    """
+
+    __slots__ = ("_fingerprint", "_spec")
+
+    def __init__(self, spec: str, *, fingerprint: str = "") -> None:
+        if not isinstance(spec, str):
+            raise TypeError("a signing key spec is a str: 64 hex characters or a file path")
+        object.__setattr__(self, "_spec", spec)
+        object.__setattr__(self, "_fingerprint", fingerprint)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError("SigningKeySpec is immutable")
+
+    def __reduce__(self) -> tuple[object, ...]:
+        return (_signing_key_spec, (self._spec, self._fingerprint))
+
+    @property
+    def fingerprint(self) -> str:
+        """8 hex characters identifying the key (a hash, not the key), or empty."""
+        return self._fingerprint
+
+    def reveal(self) -> str:
+        """The spec itself: the inline key or the file's path.  Never log it."""
+        return self._spec
+
+    def __repr__(self) -> str:
+        return f"<signing key {self._fingerprint}>" if self._fingerprint else "<signing key>"
+
+    __str__ = __repr__
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, SigningKeySpec) and other._spec == self._spec
+
+    def __hash__(self) -> int:
+        return hash((SigningKeySpec, self._spec))
+
+
+def _signing_key_spec(spec: str, fingerprint: str) -> SigningKeySpec:
+    return SigningKeySpec(spec, fingerprint=fingerprint)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LinkSettings:
     """The ground station's MAVLink identity (``link:`` in the config).
@@ -352,16 +411,16 @@ class LinkSettings:
         Our system id (255, as MAVProxy and QGroundControl).
     heartbeat_timeout_s : float
         A vehicle silent this long is lost.
-    signing_key : str or None
+    signing_key : SigningKeySpec or None
         MAVLink 2 signing key: 64 hex characters or the path of a file holding
-        them (never logged).
+        them, redacted in every ``repr`` and log line (``.reveal()`` gives it).
     require_signing : bool
         Drop unsigned, wrongly signed and replayed messages.
     """
 
     sysid: int = 255
     heartbeat_timeout_s: float = 5.0
-    signing_key: str | None = None
+    signing_key: SigningKeySpec | None = None
     require_signing: bool = False
 
 

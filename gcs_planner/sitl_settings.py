@@ -149,13 +149,8 @@ class SitlSettings:
 def settings_from_model(model: SitlModel) -> SitlSettings:
     """The frozen settings of a validated ``sitl:`` section."""
     return SitlSettings(
-        start=model.start,
-        rate_hz=model.rate_hz,
-        nav_rate_hz=min(model.nav_rate_hz, model.rate_hz),
-        initial_mode=model.initial_mode,
-        gps_fix_delay_s=model.gps_fix_delay_s,
-        mission_request_int=model.mission_request_int,
-        seed=model.seed,
+        **model.model_dump(exclude={"nav_rate_hz", "wind", "targets", "gmti"}),  # the keys named as the fields
+        nav_rate_hz=min(model.nav_rate_hz, model.rate_hz),  # guidance no faster than the dynamics
         wind_speed_m_s=model.wind.speed_m_s,
         wind_from_heading_deg=model.wind.from_heading_deg,
         targets=TargetSettings(**model.targets.model_dump()),

@@ -2,7 +2,7 @@
 
 :func:`num` formats a number and never shows a negative zero (``-0``, ``-0.0``):
 a value that rounds to zero at the precision shown is printed as zero.  Groups
-are named by :func:`~gcs_planner.planning.layout.group_label` (``3``,
+are named by :func:`~gcs_planner.model.group_label` (``3``,
 ``shared``, ``idle``), re-exported here.
 """
 
@@ -12,7 +12,7 @@ __all__ = ["group_label", "num", "nums"]
 
 from collections.abc import Iterable
 
-from .planning.layout import group_label
+from .model import group_label
 
 
 def num(x: float, spec: str = ".0f") -> str:

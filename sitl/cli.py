@@ -28,6 +28,7 @@ from collections.abc import Sequence
 
 from gcs_planner.cli_args import OneLineParser, bounded_int, positive_float, seed
 from gcs_planner.errors import ConfigError, GcsPlannerError
+from gcs_planner.settings import SigningKeySpec
 from gcs_planner.sitl_settings import SitlSettings
 
 _log = logging.getLogger("gcs-sitl")
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--signing-key",
         metavar="FILE",
+        type=SigningKeySpec,  # redacted in the parsed arguments' repr
         default=None,
         help="MAVLink 2 signing: a file holding the 64-hex-character key; sign everything, reject unsigned commands",
     )
@@ -77,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        from gcs_planner.config import load_scenario
+        from gcs_planner.config import load_config
 
         from .endpoints import open_endpoints
         from .gmti import open_feed
@@ -85,9 +87,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         from gcs_planner.mavlink.signing import load_key
 
-        key = load_key(args.signing_key) if args.signing_key is not None else None
-        scenario = load_scenario(args.config, require_vehicles=True)
-        settings: SitlSettings = scenario.sitl
+        key = load_key(args.signing_key.reveal()) if args.signing_key is not None else None
+        config = load_config(args.config, require_vehicles=True)
+        scenario = config.scenario
+        settings: SitlSettings = config.runtime.sitl
         overrides = {}
         if args.start:
             overrides["start"] = args.start

@@ -34,6 +34,7 @@ __all__ = [
 import math
 from dataclasses import dataclass
 
+from gcs_planner.mav_enums import FLOAT_FRAME_OF, INT_FRAME_OF
 from gcs_planner.mavlink.link import mavlink2 as _m
 
 # Parameter kinds: None = not stored (downloads as 0), "f" = float32 kept,
@@ -73,14 +74,8 @@ LOCATION_COMMANDS = frozenset(
     }
 )
 
-_STORED_FRAME = {
-    _m.MAV_FRAME_GLOBAL: _m.MAV_FRAME_GLOBAL,
-    _m.MAV_FRAME_GLOBAL_INT: _m.MAV_FRAME_GLOBAL,
-    _m.MAV_FRAME_GLOBAL_RELATIVE_ALT: _m.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    _m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: _m.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    _m.MAV_FRAME_GLOBAL_TERRAIN_ALT: _m.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    _m.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: _m.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-}
+# a global frame is stored as its float twin (MISSION_ITEM_INT's _INT frames included); others are refused
+_STORED_FRAME = {**{f: f for f in INT_FRAME_OF}, **FLOAT_FRAME_OF}
 _NAN_PARAM = (
     _m.MAV_MISSION_INVALID_PARAM1,
     _m.MAV_MISSION_INVALID_PARAM2,

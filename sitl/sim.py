@@ -28,7 +28,8 @@ from gcs_planner.errors import SitlError
 from gcs_planner.geo import geodetic_to_enu, heading_deg_to_course_rad
 from gcs_planner.mavlink.link import Link
 from gcs_planner.mavlink.signing import SignatureVerifier, SigningKey, SigningPolicy
-from gcs_planner.model import Scenario, VehicleState
+from gcs_planner.model import VehicleState
+from gcs_planner.scenario import Scenario
 from gcs_planner.sitl_settings import SitlSettings
 
 from .autopilot import MODE_NAMES, MODES, Autopilot, Kinematics, demands_to_arrays
@@ -39,7 +40,7 @@ from .gmti import GmtiSensor, TrackFeed
 from .guidance import bank_from_lateral_accel, climb_demand, l1_loiter, l1_waypoint
 from .params import ParamStore, default_specs
 from .server import Telemetry, VehicleServer
-from .world import LosFn, World, nadir_camera_visible
+from .world import LosFn, World
 
 _log = logging.getLogger(__name__)
 _HEADING_GAIN_1_S = 0.5
@@ -116,7 +117,7 @@ class Simulation:
         further north with the next free sysids).
     los : LosFn, optional
         Line of sight ``blocked(origins, targets)``; default the scenario's
-        city through :class:`gcs_planner.planning.visibility.LineOfSight`.
+        city through :class:`gcs_planner.planning.line_of_sight.LineOfSight`.
     world : bool
         Simulate the targets and the GMTI sensor.
     speedup : float
@@ -215,15 +216,17 @@ class Simulation:
         self.world: World | None = None
         self.gmti: GmtiSensor | None = None
         if world:
+            from gcs_planner.planning.camera import camera_visible
+
             if los is None:
-                from gcs_planner.planning.visibility import LineOfSight
+                from gcs_planner.planning.line_of_sight import LineOfSight
 
                 los = LineOfSight.from_buildings(scenario.buildings).blocked
             camera = scenario.camera
             los_fn: LosFn = los
 
             def visible(uav: np.ndarray, tgt: np.ndarray) -> np.ndarray:
-                return nadir_camera_visible(los_fn, uav, tgt, camera)
+                return camera_visible(los_fn, uav, None, tgt, camera)  # the nadir camera
 
             self.world = World(
                 buildings=scenario.buildings,

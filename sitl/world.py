@@ -7,7 +7,8 @@ Motion, per target, on free ground inside the area (never inside a building):
   or a seeded draw in [0.25, 0.75] of the maximum when it was configured
   still); at the goal pick another;
 * hide (policy ``hide``, the paper's evasive targets) - a target that a UAV's
-  camera sees (line of sight, slant range and cone with the boresight straight
+  camera sees (the ``visible`` camera model the holder is given; the SITL's is
+  :func:`gcs_planner.planning.camera.camera_visible` with the boresight straight
   down) heads at the maximum speed for the nearest hidden spot: a point on
   free ground within ``hide_search_m`` whose line of sight to the nearest UAV
   is blocked by a building and whose path is clear; it then waits there for
@@ -20,20 +21,17 @@ stays and picks a new goal).  Randomness enters only through the Generator.
 
 from __future__ import annotations
 
-__all__ = ["LosFn", "TargetState", "World", "initial_targets", "nadir_camera_visible", "step_targets"]
+__all__ = ["LosFn", "TargetState", "World", "initial_targets", "step_targets"]
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-import shapely
-from shapely.geometry import Polygon
 
 from gcs_planner.model import Area, Building, Camera, Tracks
+from gcs_planner.planning.camera import LosFn
+from gcs_planner.planning.city import FreeGround, uniform_points
 from gcs_planner.sitl_settings import TargetSettings
-
-#: Line of sight: blocked(origins (M,3), targets (M,3)) -> (M,) bool
-LosFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 _WANDER, _FLEE, _HOLD = 0, 1, 2
 _CANDIDATES = 12
@@ -63,43 +61,19 @@ class TargetState:
     hold_until_s: np.ndarray
 
 
-class _Ground:
-    """Free-ground queries on a prepared union of footprints."""
+class _Ground(FreeGround):
+    """Free ground of the city (:class:`~gcs_planner.planning.city.FreeGround`) inside the world's area."""
+
+    __slots__ = ("area",)
 
     def __init__(self, buildings: Sequence[Building], area: Area) -> None:
-        polys = [Polygon(b.footprint_m) for b in buildings]
-        self.blocked = shapely.union_all(polys) if polys else None
-        if self.blocked is not None:
-            shapely.prepare(self.blocked)
+        super().__init__(buildings)
         self.area = area
 
     def free(self, p: np.ndarray, *, in_area: bool = True) -> np.ndarray:
         p = np.asarray(p, float).reshape(-1, 2)
         ok = self.area.contains(p) if in_area else np.ones(len(p), bool)
-        if self.blocked is not None and len(p):
-            ok &= ~shapely.intersects_xy(self.blocked, p[:, 0], p[:, 1])
-        return ok
-
-    def clear_path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        if self.blocked is None or len(a) == 0:
-            return np.ones(len(a), bool)
-        lines = shapely.linestrings(np.stack([a, b], axis=1))
-        return ~shapely.intersects(lines, self.blocked)
-
-
-def nadir_camera_visible(los: LosFn, uav_xyz: np.ndarray, targets_xyz: np.ndarray, camera: Camera) -> np.ndarray:
-    """(a, n) bool: targets inside each UAV's camera cone pointing straight down,
-    within slant range and with a clear line of sight."""
-    uav = np.asarray(uav_xyz, float).reshape(-1, 3)
-    tgt = np.asarray(targets_xyz, float).reshape(-1, 3)
-    rel = tgt[None, :, :] - uav[:, None, :]
-    rng = np.linalg.norm(rel, axis=2)
-    down = -rel[:, :, 2]
-    ok = (rng <= camera.range_max_m) & (down >= rng * np.cos(np.radians(0.5 * camera.fov_deg)))
-    ua, tn = np.nonzero(ok)
-    if len(ua):
-        ok[ua, tn] = ~los(uav[ua], tgt[tn])
-    return ok
+        return ok & self.outside(p)
 
 
 def initial_targets(tracks: Tracks, settings: TargetSettings, rng: np.random.Generator) -> TargetState:
@@ -129,7 +103,7 @@ def _pick_goals(ground: _Ground, start: np.ndarray, rng: np.random.Generator) ->
     for _ in range(6):
         if len(todo) == 0:
             break
-        cand = rng.uniform([ground.area.x_min_m, ground.area.y_min_m], [ground.area.x_max_m, ground.area.y_max_m], size=(len(todo), 2))
+        cand = uniform_points(ground.area, len(todo), rng)
         ok = ground.free(cand) & ground.clear_path(start[todo], cand)
         out[todo[ok]] = cand[ok]
         todo = todo[~ok]

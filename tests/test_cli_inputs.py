@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs_planner.cli import _build_parser, main
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.errors import SitlError
 from sitl.cli import build_parser as sitl_parser
 from sitl.cli import main as sitl_main
@@ -194,17 +194,18 @@ def test_plan_without_aircraft_is_still_a_preview(no_vehicles: Path, tmp_path: P
 def test_the_simulator_never_invents_an_aircraft(no_vehicles: Path) -> None:
     from sitl.sim import Simulation
 
-    s = load_scenario(no_vehicles)
+    c = load_config(no_vehicles)
     with pytest.raises(SitlError, match="no aircraft to simulate"):
-        Simulation(s, s.sitl, world=False)
+        Simulation(c.scenario, c.runtime.sitl, world=False)
 
 
 def test_more_vehicles_than_configured_are_copies_of_the_last_with_a_warning(caplog) -> None:
     from sitl.sim import Simulation
 
-    s = load_scenario(PAPER)
+    c = load_config(PAPER)
+    s = c.scenario
     with caplog.at_level(logging.WARNING, logger="sitl.sim"):
-        sim = Simulation(s, s.sitl, vehicles=5, world=False)
+        sim = Simulation(s, c.runtime.sitl, vehicles=5, world=False)
     try:
         assert sim.sysids() == [1, 2, 3, 4, 5]
         last = s.vehicles[-1]
@@ -212,7 +213,7 @@ def test_more_vehicles_than_configured_are_copies_of_the_last_with_a_warning(cap
             assert v.position_m == pytest.approx((last.position_m[0], last.position_m[1] + 20.0 * k))
             assert v.course_rad == last.course_rad and v.speed_m_s == last.speed_m_s
         assert any("3 vehicle(s) configured, 5 asked for: added sysid(s) 4, 5" in r.getMessage() for r in caplog.records)
-        fewer = Simulation(s, s.sitl, vehicles=2, world=False)
+        fewer = Simulation(s, c.runtime.sitl, vehicles=2, world=False)
         assert fewer.sysids() == [1, 2]
         fewer.close()
     finally:

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.daemon import warning_key
 from gcs_planner.errors import InputError
 from gcs_planner.runtime import FeedClock, ScaledClock, build_daemon, make_clock
@@ -96,16 +96,17 @@ def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
     from sitl.sim import Simulation, run
 
     speedup = 10.0
-    scenario = load_scenario("configs/paper.yaml")
-    sim = Simulation(scenario, scenario.sitl, world=True, speedup=speedup)
+    config = load_config("configs/paper.yaml")
+    scenario = config.scenario
+    sim = Simulation(scenario, config.runtime.sitl, world=True, speedup=speedup)
     mav, feed, control_feed = _free_port(), _free_port(), _free_port()
     open_endpoints(sim, listens=[f"udpin:127.0.0.1:{mav}"], layout="shared")
     sim.add_feed(open_feed(f"udp:127.0.0.1:{feed}"))
     sim.add_feed(open_feed(f"udp:127.0.0.1:{control_feed}"))
     clock = make_clock("feed")
-    daemon = build_daemon(scenario, connect=[f"udpout:127.0.0.1:{mav}"], tracks=f"udpin:127.0.0.1:{feed}", clock=clock)
+    daemon = build_daemon(scenario, config.runtime, connect=[f"udpout:127.0.0.1:{mav}"], tracks=f"udpin:127.0.0.1:{feed}", clock=clock)
     # the control: the same feed into a table aged on the wall clock (the daemon before --clock feed)
-    t = scenario.tracks
+    t = config.runtime.tracks
     control_source = open_track_source(f"udpin:127.0.0.1:{control_feed}")
     control = TrackIngest(scenario.origin, TrackTable(TrackTableSettings(timeout_s=t.timeout_s, gate_m=t.gate_m)))
     stop = threading.Event()

@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.mavlink.link import MavMessage, PymavlinkLink
 from gcs_planner.planning.visibility import boresight_towards, camera_visible
 from gcs_planner.runtime import build_daemon
@@ -62,12 +62,13 @@ def flight():
     from sitl.gmti import open_feed
     from sitl.sim import Simulation, run
 
-    base = load_scenario("configs/paper.yaml")
+    config = load_config("configs/paper.yaml")
+    base = config.scenario
     # plans on events only (start, loss, recovery, track-count jumps), so that the
     # last stretch shows the aircraft settled on their circles
-    scenario = replace(base, link=LinkSettings(sysid=255, heartbeat_timeout_s=1.0),
-                       planner=replace(base.planner, regroup_period_s=1000.0))
-    sim = Simulation(scenario, scenario.sitl, world=True, speedup=SPEEDUP)
+    scenario = replace(base, planner=replace(base.planner, regroup_period_s=1000.0))
+    runtime = replace(config.runtime, link=LinkSettings(sysid=255, heartbeat_timeout_s=1.0))
+    sim = Simulation(scenario, runtime.sitl, world=True, speedup=SPEEDUP)
     ports = [_free_port() for _ in range(3)]
     vehicle_links = []
     for i, port in enumerate(ports):
@@ -80,6 +81,7 @@ def flight():
     sim.add_feed(open_feed(f"udp:127.0.0.1:{feed_port}"))
     daemon = build_daemon(
         scenario,
+        runtime,
         connect=[f"udpout:127.0.0.1:{p}" for p in ports],
         tracks=f"udpin:127.0.0.1:{feed_port}",
         clock=lambda: sim.now_s,

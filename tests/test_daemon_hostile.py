@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.mavlink.link import PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.runtime import build_daemon
@@ -48,12 +48,13 @@ def test_ten_thousand_random_datagrams_while_planning() -> None:
     from sitl.gmti import open_feed
     from sitl.sim import Simulation, run
 
-    scenario = load_scenario("configs/paper.yaml")
-    sim = Simulation(scenario, scenario.sitl, world=True, speedup=20.0)
+    config = load_config("configs/paper.yaml")
+    scenario = config.scenario
+    sim = Simulation(scenario, config.runtime.sitl, world=True, speedup=20.0)
     mav_port, feed_port = _free_port(), _free_port()
     sim.attach(PymavlinkLink(f"udpout:127.0.0.1:{mav_port}", source_system=1, source_component=1))
     sim.add_feed(open_feed(f"udp:127.0.0.1:{feed_port}"))
-    daemon = build_daemon(scenario, connect=[f"udpin:127.0.0.1:{mav_port}"], tracks=f"udpin:127.0.0.1:{feed_port}",
+    daemon = build_daemon(scenario, config.runtime, connect=[f"udpin:127.0.0.1:{mav_port}"], tracks=f"udpin:127.0.0.1:{feed_port}",
                           clock=lambda: sim.now_s)
     stop = threading.Event()
     sim_thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": 20.0, "stop": stop}, daemon=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.daemon import Daemon, DaemonOptions
 from gcs_planner.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
@@ -50,12 +50,12 @@ class _MemFeed(TrackSource):
 def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
          sim: Simulation | None = None, feed: _MemFeed | None = None, regroup_period_s: float = 60.0,
          layout: str | None = None):
-    base = load_scenario(ROOT / "configs" / "paper.yaml")
+    config = load_config(ROOT / "configs" / "paper.yaml")
+    base = config.scenario
     loiter = base.planner.loiter if layout is None else replace(base.planner.loiter, layout=layout)
-    scenario = replace(base, sitl=replace(base.sitl, start=start),
-                       planner=replace(base.planner, regroup_period_s=regroup_period_s, loiter=loiter))
+    scenario = replace(base, planner=replace(base.planner, regroup_period_s=regroup_period_s, loiter=loiter))
     if sim is None:
-        sim = Simulation(scenario, scenario.sitl, world=True)
+        sim = Simulation(scenario, replace(config.runtime.sitl, start=start), world=True)
         feed = _MemFeed()
         sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
@@ -254,7 +254,7 @@ def test_rebooted_aircraft_gets_its_mission_again() -> None:
     _run(sim, daemon, 40.0)
     assert all(r.last_upload.startswith("ok") for r in daemon.fleet.vehicles.values())
     jobs = {s: r.job for s, r in daemon.fleet.vehicles.items()}
-    rebooted = Simulation(scenario, scenario.sitl, world=True)
+    rebooted = Simulation(scenario, sim.settings, world=True)
     rebooted.add_feed(feed)
     rebooted.attach(vehicle)
     t0 = sim.now_s

@@ -19,11 +19,11 @@ from gcs_planner.model import (
     Group,
     Grouping,
     Origin,
-    PlannerSettings,
-    Scenario,
     Tracks,
     VehicleState,
 )
+from gcs_planner.scenario import Scenario
+from gcs_planner.settings import PlannerSettings
 from gcs_planner.planning.missions import build_mission
 from gcs_planner.planning.transition import CircleSpec, plan_transition
 

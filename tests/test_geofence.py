@@ -14,7 +14,16 @@ from gcs_planner.config import load_scenario
 from gcs_planner.errors import InputError
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.model import Origin
-from gcs_planner.planning.geofence import Geofence, check_mission, check_plan, clip_circle, clip_circles
+from gcs_planner.planning.geofence import (
+    Geofence,
+    check_mission,
+    check_plan,
+    clip_circle,
+    clip_circles,
+    fence_clearance_m,
+    fence_contains,
+    fence_shape,
+)
 from gcs_planner.planning.missions import MissionItem
 from gcs_planner.planning.pipeline import build_plan
 
@@ -62,15 +71,17 @@ def _item(seq, command, e, n, z, *, frame=6, param2=0.0, param3=0.0):
 def test_invalid_fences_are_refused(kw, message):
     args = {"polygon_m": L_SHAPE, "alt_min_m": 30.0, "alt_max_m": 100.0} | kw
     with pytest.raises(InputError, match=message):
-        Geofence(**args)
+        fence_shape(Geofence(**args))  # the stage refuses it before measuring anything
+    with pytest.raises(InputError, match=message):
+        fence_clearance_m(Geofence(**args), np.zeros((1, 2)))
 
 
 def test_clearance_is_signed_distance_and_contains_counts_radius_and_margin():
     f = Geofence(polygon_m=L_SHAPE, alt_min_m=30, alt_max_m=120, margin_m=10)
     pts = np.array([[200, 200], [700, 700], [-50, 500], [700, 200]])
-    np.testing.assert_allclose(f.clearance_m(pts), [200, -300, -50, 200])
-    assert f.contains(pts, radius_m=190).tolist() == [True, False, False, True]
-    assert f.contains(pts, radius_m=191).tolist() == [False, False, False, False]
+    np.testing.assert_allclose(fence_clearance_m(f, pts), [200, -300, -50, 200])
+    assert fence_contains(f, pts, radius_m=190).tolist() == [True, False, False, True]
+    assert fence_contains(f, pts, radius_m=191).tolist() == [False, False, False, False]
     assert f.polygon_m.flags.writeable is False
     assert f.altitude_ok(np.array([29.9, 30, 120, 120.1])).tolist() == [False, True, True, False]
 
@@ -130,10 +141,10 @@ def test_clip_moves_to_the_nearest_fitting_centre_and_clamps_altitude(paper):
     notch = _circle(paper, (700, 700), radius=150, alt=150)
     r = clip_circle(notch, f)
     assert r.circle is not None and r.altitude_changed and r.circle.altitude_m == 120
-    assert bool(f.contains(np.array([r.circle.center_m]), radius_m=150)[0])
+    assert bool(fence_contains(f, np.array([r.circle.center_m]), radius_m=150)[0])
     # brute force: the nearest grid centre that fits
     g = np.stack(np.meshgrid(np.arange(0, 1001, 2.0), np.arange(0, 1001, 2.0)), -1).reshape(-1, 2)
-    ok = g[f.contains(g, radius_m=150)]
+    ok = g[fence_contains(f, g, radius_m=150)]
     best = np.min(np.hypot(*(ok - [700, 700]).T))
     assert best - 3.0 <= r.moved_m <= best + 0.5
     assert "moved" in r.message and "altitude 150 m clipped to 120 m" in r.message
@@ -163,7 +174,7 @@ def test_clip_property_result_fits_or_nothing_fits(paper, cx, cy, radius, margin
     if r.circle is None:
         assert radius + margin > 200 - 1.0  # the L's arms are 400 m wide
     else:
-        assert bool(f.contains(np.array([r.circle.center_m]), radius_m=radius)[0])
+        assert bool(fence_contains(f, np.array([r.circle.center_m]), radius_m=radius)[0])
         assert r.moved_m == pytest.approx(np.hypot(r.circle.center_m[0] - cx, r.circle.center_m[1] - cy))
-        if f.contains(np.array([[cx, cy]]), radius_m=radius)[0]:
+        if fence_contains(f, np.array([[cx, cy]]), radius_m=radius)[0]:
             assert r.moved_m == 0.0

@@ -16,6 +16,7 @@ from gcs_planner.errors import InputError
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM
 from gcs_planner.model import Airframe, Area, Building, Camera
 from gcs_planner.planning.city import random_buildings, sample_free_ground
+from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.layout import (
     SHARED_GROUP,
     choose_layout,
@@ -280,7 +281,7 @@ def test_a_shared_circle_too_big_for_the_fence_falls_back_to_groups() -> None:
     ctx = PlanningContext.from_scenario(s)
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0, context=ctx)
     if plan.layout == "shared":  # the search found a ring that fits: it must really fit
-        assert s.geofence.contains(np.array([plan.circles[0].center_m]), radius_m=plan.circles[0].radius_m)[0]
+        assert fence_contains(s.geofence, np.array([plan.circles[0].center_m]), radius_m=plan.circles[0].radius_m)[0]
     else:
         assert any("shared circle does not fit" in w for w in plan.warnings) and len(plan.circles) == 3
 

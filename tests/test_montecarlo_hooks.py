@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.model import Camera
 from gcs_planner.planning.visibility import boresight_max_coverage, in_camera_cone
 from sitl.sim import Simulation
@@ -45,8 +45,8 @@ def test_joint_pointing_splits_two_clusters_between_two_cameras():
 
 
 def test_commanded_bank_turns_the_aircraft_and_radius_limit_holds():
-    s = load_scenario(CONFIG)
-    sim = Simulation(s, s.sitl, world=False, limit_turn_radius=True)
+    c = load_config(CONFIG)
+    sim = Simulation(c.scenario, c.runtime.sitl, world=False, limit_turn_radius=True)
     psi0 = sim.state.psi_rad.copy()
     sim.command_roll(np.array([-1.0, np.nan, 1.0]))  # left, autopilot, right (beyond every limit)
     sim.advance(5.0)
@@ -54,4 +54,4 @@ def test_commanded_bank_turns_the_aircraft_and_radius_limit_holds():
     assert turned[0] > 0.2 and turned[2] < -0.2  # CCW for a left bank
     v = sim.state.airspeed_m_s
     radius = (v * v / (9.80665 * np.tan(np.abs(sim.state.roll_rad))))[[0, 2]]
-    assert (radius >= 0.999 * s.airframe.turn_radius_min_m).all()
+    assert (radius >= 0.999 * c.scenario.airframe.turn_radius_min_m).all()

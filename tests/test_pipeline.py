@@ -14,6 +14,7 @@ import yaml
 from gcs_planner.cli import main
 from gcs_planner.config import load_scenario, scenario_from_mapping
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.loiter import circle_visibility
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 from gcs_planner.plan_json import plan_to_json
@@ -242,7 +243,7 @@ def test_tight_geofence_clips_circles_and_waypoints() -> None:
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
     assert any("geofence" in w or "moved" in w for w in plan.warnings)
     for c in plan.circles:
-        assert s.geofence.contains(np.array([c.center_m]), radius_m=c.radius_m)[0]  # (with the margin)
+        assert fence_contains(s.geofence, np.array([c.center_m]), radius_m=c.radius_m)[0]  # (with the margin)
     _inside_fence(plan, s)
     assert plan.missions, "clipped, not refused"
 

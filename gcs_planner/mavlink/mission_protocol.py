@@ -53,18 +53,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from ..mav_enums import INT_FRAME_OF
 from .link import Link, MavMessage, mavlink2
 
 _log = logging.getLogger(__name__)
 
 MAV = mavlink2
 ACCEPTED = mavlink2.MAV_MISSION_ACCEPTED
-
-_INT_FRAME_OF = {
-    mavlink2.MAV_FRAME_GLOBAL: mavlink2.MAV_FRAME_GLOBAL_INT,
-    mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT: mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT: mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-}
 
 
 class MissionItemLike(Protocol):
@@ -549,7 +544,7 @@ class ClearMachine(_Machine):
 def _wire_item(msg: MavMessage) -> WireItem:
     if msg.get_type() == "MISSION_ITEM":
         # legacy float item: degrees -> degE7 for global frames
-        glob = msg.frame in _INT_FRAME_OF or msg.frame in _INT_FRAME_OF.values()
+        glob = msg.frame in INT_FRAME_OF or msg.frame in INT_FRAME_OF.values()
         x = int(round(msg.x * 1e7)) if glob else int(round(msg.x))
         y = int(round(msg.y * 1e7)) if glob else int(round(msg.y))
     else:
@@ -590,7 +585,7 @@ def same_mission(
     if len(planned) != len(downloaded):
         return False
     for a, b in zip(planned[start:], downloaded[start:], strict=True):
-        fa, fb = _INT_FRAME_OF.get(a.frame, a.frame), _INT_FRAME_OF.get(b.frame, b.frame)
+        fa, fb = INT_FRAME_OF.get(a.frame, a.frame), INT_FRAME_OF.get(b.frame, b.frame)
         if (fa, a.command, a.autocontinue) != (fb, b.command, b.autocontinue):
             return False
         if abs(a.x - b.x) > xy_tolerance or abs(a.y - b.y) > xy_tolerance or abs(a.z - b.z) > z_tolerance_m:

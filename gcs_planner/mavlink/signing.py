@@ -94,6 +94,8 @@ class SigningKey:
     def __str__(self) -> str:
         return f"SigningKey({self.fingerprint})"
 
+    __repr__ = __str__  # the fingerprint only, never the 32 bytes
+
 
 def parse_key(text: str, *, source: str = "signing key") -> SigningKey:
     """A key from its 64 hexadecimal characters.
@@ -119,6 +121,11 @@ def parse_key(text: str, *, source: str = "signing key") -> SigningKey:
     return SigningKey(secret=bytes.fromhex(body))
 
 
+def _looks_inline(text: str) -> bool:
+    """Whether text that is not a key still looks like one typed inline: long, no path separator, mostly hex."""
+    return len(text) >= 32 and not any(c in text for c in "/\\.~") and sum(1 for c in text if c in _HEX) >= 0.75 * len(text)
+
+
 def load_key(spec: str | os.PathLike[str]) -> SigningKey:
     """A key given inline (64 hex characters) or as the path of a file holding them.
 
@@ -137,6 +144,11 @@ def load_key(spec: str | os.PathLike[str]) -> SigningKey:
         # looks like a mistyped inline key: do not echo it as a "file name"
         raise SigningKeyError(f"inline signing key: expected 64 hexadecimal characters, found {len(stripped)}")
     path = Path(text).expanduser()
+    if _looks_inline(stripped) and not path.exists():
+        # a mistyped inline key (a few wrong characters): do not echo it as a "file name" either
+        bad = sum(1 for c in stripped if c not in _HEX)
+        raise SigningKeyError(f"inline signing key: expected 64 hexadecimal characters, found {len(stripped)} characters, "
+                              f"{bad} of them not hexadecimal (and no file of that name)")
     try:
         mode = path.stat().st_mode
         if stat.S_ISDIR(mode):

@@ -48,84 +48,17 @@ __all__ = [
 
 import math
 from collections.abc import Collection, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..errors import InputError
 from ..settings import AssignmentSettings
-from ..model import Airframe, VehicleState
+from ..model import Airframe, Assignment, AssignmentResult, CircleLike, VehicleState
 from .dubins import join_lengths, shortest_to_circle
 from .layout import circle_name
-from .transition import CircleLike
 
 _PHASE_SWEEP = 720  # join angles searched for a phase-spaced join
-
-
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Assignment:
-    """One vehicle's group.
-
-    Attributes
-    ----------
-    vehicle_id : int
-    group_id : int
-    slot : int
-        Position among the vehicles sharing the group's circle (0 leads).
-    n_sharing : int
-        How many vehicles share the circle.
-    join_angle_rad : float or None
-        Join point to plan the transition to (polar angle about the centre,
-        ``[0, 2 pi)``); ``None`` for the optimal join (slot 0).
-    phase_rad : float
-        Loiter phase ``psi`` (module docstring) of the planned join, ``[0, 2 pi)``.
-    transition_time_s : float, s
-        Time of the planned (Dubins) transition.
-    phase_error_rad : float, rad
-        How far the planned join's phase misses the even spacing (0 for slot 0).
-    continued : bool
-        The group continues the vehicle's previous group (by target overlap).
-    """
-
-    vehicle_id: int
-    group_id: int
-    slot: int
-    n_sharing: int
-    join_angle_rad: float | None
-    phase_rad: float
-    transition_time_s: float
-    phase_error_rad: float
-    continued: bool
-
-
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class AssignmentResult:
-    """The assignment of one planning cycle.
-
-    Attributes
-    ----------
-    assignments : tuple of Assignment
-        One per vehicle, in the order of the vehicles given.
-    unplanned_groups : tuple of int
-        Groups no vehicle was assigned (more groups than vehicles).
-    times_s : (n_vehicles, n_groups) float, s
-        Optimal transition time of every vehicle to every group's circle.
-    total_time_s : float, s
-        Sum of the planned transition times.
-    warnings : tuple of str
-    """
-
-    assignments: tuple[Assignment, ...]
-    unplanned_groups: tuple[int, ...]
-    times_s: np.ndarray
-    total_time_s: float
-    warnings: tuple[str, ...] = ()
-
-    def by_vehicle(self) -> dict[int, Assignment]:
-        return {a.vehicle_id: a for a in self.assignments}
 
 
 def _speeds(vehicles: Sequence[VehicleState], airframe: Airframe, speed_m_s: float | None) -> np.ndarray:

@@ -9,6 +9,7 @@ from the ``Generator`` argument.  Reading mesh files is in
 from __future__ import annotations
 
 __all__ = [
+    "FreeGround",
     "buildings_containing",
     "city_mesh",
     "footprint_problem",
@@ -17,6 +18,7 @@ __all__ = [
     "sample_free_ground",
     "tall_buildings",
     "triangulate_footprint",
+    "uniform_points",
 ]
 
 from collections.abc import Sequence
@@ -183,6 +185,75 @@ def random_buildings(
     )
 
 
+class FreeGround:
+    """Free-ground queries on the union of the footprints, prepared once.
+
+    The one free-ground test of the package: :func:`sample_free_ground` and the
+    SITL world's targets (:mod:`sitl.world`) use it.
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    clearance_m : float
+        Footprints grown by this much (0: as they are), m.
+
+    Attributes
+    ----------
+    union : shapely geometry or None
+        The union of the (grown) footprints; None without buildings.
+    """
+
+    __slots__ = ("union",)
+
+    def __init__(self, buildings: Sequence[Building], *, clearance_m: float = 0.0) -> None:
+        polys = [Polygon(b.footprint_m).buffer(clearance_m) if clearance_m else Polygon(b.footprint_m) for b in buildings]
+        self.union = shapely.union_all(polys) if polys else None
+        if self.union is not None:
+            shapely.prepare(self.union)
+
+    def outside(self, points_m: np.ndarray) -> np.ndarray:
+        """Which points stand outside every footprint (a boundary counts as inside).
+
+        Parameters
+        ----------
+        points_m : (n, 2) float, ENU m
+
+        Returns
+        -------
+        (n,) bool
+        """
+        p = np.asarray(points_m, dtype=float).reshape(-1, 2)
+        if self.union is None or len(p) == 0:
+            return np.ones(len(p), dtype=bool)
+        return ~shapely.intersects_xy(self.union, p[:, 0], p[:, 1])
+
+    def clear_path(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """Which straight paths ``a[i] -> b[i]`` on the ground touch no footprint.
+
+        Parameters
+        ----------
+        a_m, b_m : (n, 2) float, ENU m
+
+        Returns
+        -------
+        (n,) bool
+        """
+        if self.union is None or len(a_m) == 0:
+            return np.ones(len(a_m), dtype=bool)
+        lines = shapely.linestrings(np.stack([a_m, b_m], axis=1))
+        return ~shapely.intersects(lines, self.union)
+
+
+def uniform_points(region: Area, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` points drawn uniformly over ``region`` (one ``rng.uniform`` call).
+
+    Returns
+    -------
+    (count, 2) float, ENU m
+    """
+    return rng.uniform([region.x_min_m, region.y_min_m], [region.x_max_m, region.y_max_m], size=(count, 2))
+
+
 def sample_free_ground(
     buildings: Sequence[Building],
     region: Area,
@@ -216,18 +287,13 @@ def sample_free_ground(
         The region is (almost) entirely built up.
     """
     out = np.zeros((0, 2))
-    polys = [Polygon(b.footprint_m).buffer(clearance_m) if clearance_m else Polygon(b.footprint_m) for b in buildings]
-    blocked = shapely.union_all(polys) if polys else None
-    if blocked is not None:
-        shapely.prepare(blocked)
+    ground = FreeGround(buildings, clearance_m=clearance_m)
     for _ in range(max_rounds):
         need = count - len(out)
         if need <= 0:
             break
-        n_try = max(16, 2 * need)
-        p = rng.uniform([region.x_min_m, region.y_min_m], [region.x_max_m, region.y_max_m], size=(n_try, 2))
-        if blocked is not None:
-            p = p[~shapely.intersects_xy(blocked, p[:, 0], p[:, 1])]
+        p = uniform_points(region, max(16, 2 * need), rng)
+        p = p[ground.outside(p)]
         out = np.vstack([out, p[:need]])
     if len(out) < count:
         raise InputError(f"found free ground for only {len(out)} of {count} points: the region is built up")

@@ -1,9 +1,12 @@
 """The geofence: where the planned aircraft may fly, and what to do about a plan that leaves it.
 
-A :class:`Geofence` is a simple polygon (or a box) in local ENU metres plus an
-altitude band ``[alt_min_m, alt_max_m]`` above the origin, and a horizontal
-``margin_m`` to stay inside the boundary (ArduPlane flies a commanded 200 m
-loiter at about 219 m, and L1 cuts corners).
+A :class:`~gcs_planner.model.Geofence` (a value of the model) is a simple
+polygon (or a box) in local ENU metres plus an altitude band ``[alt_min_m,
+alt_max_m]`` above the origin, and a horizontal ``margin_m`` to stay inside the
+boundary (ArduPlane flies a commanded 200 m loiter at about 219 m, and L1 cuts
+corners).  The geometry is here: :func:`fence_shape` checks a fence (and
+refuses a bad one), :func:`fence_clearance_m` and :func:`fence_contains`
+measure against it.
 
 * :func:`check_plan` lists every way a plan breaks the fence: a loiter circle
   not wholly inside (its centre nearer the boundary than radius + margin) or
@@ -37,12 +40,15 @@ __all__ = [
     "check_plan",
     "clip_circle",
     "clip_circles",
+    "fence_clearance_m",
+    "fence_contains",
+    "fence_shape",
 ]
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import shapely
@@ -63,12 +69,9 @@ from ..mav_enums import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_INT,
 )
-from ..model import Area, Origin
+from ..model import ClipResult, FenceProblem, Geofence, LoiterCircle, MissionItem, Origin, Transition
 from ..text import nums
 from .layout import circle_name
-from .loiter import LoiterCircle
-from .missions import MissionItem
-from .transition import Transition
 
 # MAV_CMD numbers not (yet) in mav_enums
 
@@ -87,21 +90,13 @@ _MAY_GO_LOW = frozenset({MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_DO_LAND_
 _AMSL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT})
 _QUAD_SEGS = 32
 
-ProblemKind = Literal["circle", "circle_altitude", "transition", "item", "item_altitude"]
 
+def fence_shape(fence: Geofence) -> Polygon:
+    """The fence's polygon as shapely geometry, once the fence is checked.
 
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Geofence:
-    """A horizontal polygon and an altitude band, local ENU metres.
-
-    Attributes
-    ----------
-    polygon_m : (k, 2) float, ENU m
-        A simple polygon (either orientation, not closed: the last vertex is
-        joined to the first), at least 3 vertices, non-zero area.
-    alt_min_m, alt_max_m : float, m above the origin
-    margin_m : float, m
-        Keep this far inside the polygon.
+    Every measurement below goes through here, so a bad fence is refused
+    before anything is computed with it (the config loader calls it too, to
+    report the problem at load time).
 
     Raises
     ------
@@ -109,114 +104,66 @@ class Geofence:
         A non-finite, self-intersecting or degenerate polygon, an empty band,
         a negative margin.
     """
-
-    polygon_m: np.ndarray
-    alt_min_m: float
-    alt_max_m: float
-    margin_m: float = 0.0
-    _shape: Any = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        poly = np.array(self.polygon_m, dtype=float, copy=True)
-        if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3:
-            raise InputError(f"geofence polygon must be (k >= 3, 2) points, got shape {poly.shape}")
-        if not np.isfinite(poly).all():
-            raise InputError("geofence polygon has non-finite coordinates")
-        shape = Polygon(poly)
-        if not shape.is_valid or shape.area <= 0.0:
-            raise InputError("geofence polygon must be simple (no self-intersection) with non-zero area")
-        for name in ("alt_min_m", "alt_max_m", "margin_m"):
-            if not math.isfinite(getattr(self, name)):
-                raise InputError(f"geofence {name} must be finite")
-        if not self.alt_min_m < self.alt_max_m:
-            raise InputError(f"geofence alt_min_m ({self.alt_min_m}) must be below alt_max_m ({self.alt_max_m})")
-        if self.margin_m < 0.0:
-            raise InputError(f"geofence margin_m must be >= 0, got {self.margin_m}")
-        poly.setflags(write=False)
-        object.__setattr__(self, "polygon_m", poly)
-        object.__setattr__(self, "_shape", shape)
-
-    @classmethod
-    def box(
-        cls, x_m: tuple[float, float], y_m: tuple[float, float], *, alt_min_m: float, alt_max_m: float, margin_m: float = 0.0
-    ) -> Geofence:
-        """An axis-aligned box ``[x_min, x_max] x [y_min, y_max]``."""
-        (x0, x1), (y0, y1) = x_m, y_m
-        return cls(polygon_m=np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), alt_min_m=alt_min_m, alt_max_m=alt_max_m, margin_m=margin_m)
-
-    @classmethod
-    def from_area(cls, area: Area, *, grow_m: float, alt_min_m: float, alt_max_m: float, margin_m: float = 0.0) -> Geofence:
-        """The operational area grown by ``grow_m`` on every side (the default fence)."""
-        g = area.grown(grow_m)
-        return cls.box((g.x_min_m, g.x_max_m), (g.y_min_m, g.y_max_m), alt_min_m=alt_min_m, alt_max_m=alt_max_m, margin_m=margin_m)
-
-    def clearance_m(self, points_m: np.ndarray) -> np.ndarray:
-        """Signed distance to the boundary: positive inside, negative outside.
-
-        Parameters
-        ----------
-        points_m : (n, 2) float, ENU m
-
-        Returns
-        -------
-        (n,) float, m
-        """
-        p = np.asarray(points_m, dtype=float).reshape(-1, 2)
-        if len(p) == 0:
-            return np.zeros(0)
-        d = shapely.distance(self._shape.exterior, shapely.points(p))
-        inside = shapely.contains_xy(self._shape, p[:, 0], p[:, 1])
-        return np.where(inside, d, -d)
-
-    def contains(self, points_m: np.ndarray, *, radius_m: float | np.ndarray = 0.0) -> np.ndarray:
-        """Whether discs of ``radius_m`` about the points fit inside, with the margin.
-
-        Returns
-        -------
-        (n,) bool
-        """
-        return self.clearance_m(points_m) >= np.asarray(radius_m, dtype=float) + self.margin_m - 1e-9
-
-    def altitude_ok(self, alt_m: float | np.ndarray) -> np.ndarray:
-        a = np.asarray(alt_m, dtype=float)
-        return (a >= self.alt_min_m - 1e-9) & (a <= self.alt_max_m + 1e-9)
+    poly = fence.polygon_m
+    if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3:
+        raise InputError(f"geofence polygon must be (k >= 3, 2) points, got shape {poly.shape}")
+    if not np.isfinite(poly).all():
+        raise InputError("geofence polygon has non-finite coordinates")
+    shape = Polygon(poly)
+    if not shape.is_valid or shape.area <= 0.0:
+        raise InputError("geofence polygon must be simple (no self-intersection) with non-zero area")
+    for name in ("alt_min_m", "alt_max_m", "margin_m"):
+        if not math.isfinite(getattr(fence, name)):
+            raise InputError(f"geofence {name} must be finite")
+    if not fence.alt_min_m < fence.alt_max_m:
+        raise InputError(f"geofence alt_min_m ({fence.alt_min_m}) must be below alt_max_m ({fence.alt_max_m})")
+    if fence.margin_m < 0.0:
+        raise InputError(f"geofence margin_m must be >= 0, got {fence.margin_m}")
+    return shape
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FenceProblem:
-    """One way a plan breaks the fence.
+def fence_clearance_m(fence: Geofence, points_m: np.ndarray) -> np.ndarray:
+    """Signed distance to the fence's boundary: positive inside, negative outside.
 
-    Attributes
+    Parameters
     ----------
-    kind : "circle", "circle_altitude", "transition", "item" or "item_altitude"
-    vehicle_id : int or None
-        None for a circle no vehicle is assigned to yet.
-    group : int or None
-        The circle's group, for circle problems.
-    seq : int or None
-        The mission item, for item problems; the state index for transitions.
-    position_m : (float, float) or None, ENU m
-    excess_m : float, m
-        How far it is out (horizontally: beyond boundary - margin, including a
-        loiter radius; vertically: beyond the band).
-    message : str
-        One line for the log.
-    """
+    fence : Geofence
+    points_m : (n, 2) float, ENU m
 
-    kind: ProblemKind
-    vehicle_id: int | None
-    group: int | None
-    seq: int | None
-    position_m: tuple[float, float] | None
-    excess_m: float
-    message: str
+    Returns
+    -------
+    (n,) float, m
+    """
+    shape = fence_shape(fence)
+    p = np.asarray(points_m, dtype=float).reshape(-1, 2)
+    if len(p) == 0:
+        return np.zeros(0)
+    d = shapely.distance(shape.exterior, shapely.points(p))
+    inside = shapely.contains_xy(shape, p[:, 0], p[:, 1])
+    return np.where(inside, d, -d)
+
+
+def fence_contains(fence: Geofence, points_m: np.ndarray, *, radius_m: float | np.ndarray = 0.0) -> np.ndarray:
+    """Whether discs of ``radius_m`` about the points fit inside the fence, with its margin.
+
+    Parameters
+    ----------
+    fence : Geofence
+    points_m : (n, 2) float, ENU m
+    radius_m : float or (n,) float, m
+
+    Returns
+    -------
+    (n,) bool
+    """
+    return fence_clearance_m(fence, points_m) >= np.asarray(radius_m, dtype=float) + fence.margin_m - 1e-9
 
 
 def _circle_problems(circle: LoiterCircle, fence: Geofence, vehicle_id: int | None) -> list[FenceProblem]:
     out = []
     c = np.array([circle.center_m])
     need = circle.radius_m + fence.margin_m
-    clear = float(fence.clearance_m(c)[0])
+    clear = float(fence_clearance_m(fence, c)[0])
     who = f"vehicle {vehicle_id}: " if vehicle_id is not None else ""
     if clear < need - 1e-9:
         out.append(
@@ -256,7 +203,7 @@ def _transition_problems(tr: Transition, fence: Geofence) -> list[FenceProblem]:
     xy = np.asarray(tr.states, dtype=float)[:, 1:3]
     if len(xy) == 0:
         return []
-    clear = fence.clearance_m(xy)
+    clear = fence_clearance_m(fence, xy)
     bad = np.flatnonzero(clear < fence.margin_m - 1e-9)
     if len(bad) == 0:
         return []
@@ -304,7 +251,7 @@ def check_mission(items: Sequence[MissionItem], fence: Geofence, *, origin: Orig
     lon = np.array([it.y for it in rows], dtype=float) * 1e-7
     e, n, _ = geodetic_to_enu(lat, lon, np.full(len(rows), origin.alt_m), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
     xy = np.column_stack([np.atleast_1d(e), np.atleast_1d(n)])
-    clear = fence.clearance_m(xy)
+    clear = fence_clearance_m(fence, xy)
     out: list[FenceProblem] = []
     for k, it in enumerate(rows):
         radius_param = _POSITIONED[it.command]
@@ -382,28 +329,6 @@ def check_plan(plan: Any, fence: Geofence, *, origin: Origin) -> tuple[FenceProb
     return tuple(out)
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ClipResult:
-    """The outcome of :func:`clip_circle`.
-
-    Attributes
-    ----------
-    circle : LoiterCircle or None
-        The circle inside the fence (the input when it already was); None when
-        no position fits it.
-    moved_m : float, m
-        How far the centre moved.
-    altitude_changed : bool
-    message : str
-        One line for the log (empty when nothing changed).
-    """
-
-    circle: LoiterCircle | None
-    moved_m: float
-    altitude_changed: bool
-    message: str
-
-
 def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
     """Move a circle's centre inside the fence, and its altitude into the band.
 
@@ -418,7 +343,7 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
     alt_changed = alt != circle.altitude_m
     need = circle.radius_m + fence.margin_m
     c = np.asarray(circle.center_m, dtype=float)
-    if bool(fence.contains(c[None, :], radius_m=circle.radius_m)[0]):
+    if bool(fence_contains(fence, c[None, :], radius_m=circle.radius_m)[0]):
         if not alt_changed:
             return ClipResult(circle=circle, moved_m=0.0, altitude_changed=False, message="")
         return ClipResult(
@@ -430,7 +355,7 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
     # the centres that keep the disc inside: the polygon eroded by the radius; the
     # polygonal arcs of the erosion lie inside the true ones by at most the sagitta
     sagitta = need * (1.0 - math.cos(math.pi / (4 * _QUAD_SEGS)))
-    region = fence._shape.buffer(-(need + sagitta + 0.01), quad_segs=_QUAD_SEGS)
+    region = fence_shape(fence).buffer(-(need + sagitta + 0.01), quad_segs=_QUAD_SEGS)
     if region.is_empty:
         return ClipResult(
             circle=None,
@@ -440,7 +365,7 @@ def clip_circle(circle: LoiterCircle, fence: Geofence) -> ClipResult:
         )
     p, _ = nearest_points(region, Point(float(c[0]), float(c[1])))
     new = np.array([p.x, p.y])
-    if not bool(fence.contains(new[None, :], radius_m=circle.radius_m)[0]):  # numerically at the edge: step inside
+    if not bool(fence_contains(fence, new[None, :], radius_m=circle.radius_m)[0]):  # numerically at the edge: step inside
         inner = region.representative_point()
         new = new + 1e-3 * (np.array([inner.x, inner.y]) - new)
     moved = float(np.hypot(*(new - c)))

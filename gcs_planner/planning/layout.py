@@ -19,7 +19,7 @@ a second layout beside the paper's:
 The fleet objective
 -------------------
 With ``K`` phase samples, ``a`` vehicles, targets ``j`` on the ground and the
-camera model of :func:`~.visibility.camera_visible` (each camera aimed at
+camera model of :func:`~.camera.camera_visible` (each camera aimed at
 its circle's aim point):
 
 * ``shared``: the vehicles are at phases ``k, k + K/a, ...`` of one circle
@@ -53,39 +53,16 @@ from __future__ import annotations
 __all__ = ["NO_TARGETS_GROUP", "SHARED_GROUP", "FleetLayout", "circle_name", "group_label", "choose_layout", "groups_visibility", "shared_circle", "shared_visibility"]
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
-from typing import Literal
+from dataclasses import replace
 
 import numpy as np
 
 from ..errors import InputError
-from ..model import Airframe, Area, Building, Camera
+from ..model import NO_TARGETS_GROUP, SHARED_GROUP, Airframe, Area, Building, Camera, FleetLayout, LoiterCircle, circle_name, group_label
 from ..settings import LoiterSettings
-from .loiter import LoiterCircle, _check_xy, _clamp, _Keepout, circle_points, mean_slant_range
-from .visibility import LineOfSight, boresight_towards, camera_visible
-
-SHARED_GROUP = -2
-"""Group id of the shared circle (every vehicle flies it; no single group owns it)."""
-
-NO_TARGETS_GROUP = -1
-"""Group id of the circle over the area's centre planned when there are no targets ("idle")."""
-
-
-def group_label(group: int) -> str:
-    """A group as an operator reads it: its id, ``shared`` (:data:`SHARED_GROUP`) or ``idle`` (:data:`NO_TARGETS_GROUP`)."""
-    if group == SHARED_GROUP:
-        return "shared"
-    if group == NO_TARGETS_GROUP:
-        return "idle"
-    return str(int(group))
-
-
-def circle_name(group: int) -> str:
-    """The loiter circle of a group in a sentence: ``loiter circle of group 3``, ``shared loiter circle``."""
-    if group in (SHARED_GROUP, NO_TARGETS_GROUP):
-        return f"{group_label(group)} loiter circle"
-    return f"loiter circle of group {int(group)}"
-
+from .camera import boresight_towards, camera_visible
+from .line_of_sight import LineOfSight
+from .loiter import Keepout, check_xy, circle_points, clamp_to_area, mean_slant_range
 
 _POLLS = 12  # pattern-search polls on the shared circle
 _SCREEN_TARGETS = 48  # targets (evenly spread over the list) when screening the grid
@@ -93,33 +70,8 @@ _SEARCH_TARGETS = 96  # targets in the pattern search
 _FINALISTS = 4  # screened candidates scored on the full F
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FleetLayout:
-    """The layout chosen for the fleet.
-
-    Attributes
-    ----------
-    kind : {"groups", "shared"}
-    circles : tuple of LoiterCircle
-        The per-group circles, or the one shared circle (group :data:`SHARED_GROUP`,
-        its ``visibility`` the fleet's ``F``).
-    visibility_groups : float or None
-        ``F`` of the per-group circles (None when not scored).
-    visibility_shared : float or None
-        ``F`` of the shared circle flown or proposed (None when not scored).
-    kept : bool
-        The previous plan's shared circle was kept (hysteresis).
-    """
-
-    kind: Literal["groups", "shared"]
-    circles: tuple[LoiterCircle, ...]
-    visibility_groups: float | None
-    visibility_shared: float | None
-    kept: bool = False
-
-
 def _ground(targets_m: np.ndarray) -> np.ndarray:
-    t = _check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
+    t = check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
     if len(t) == 0:
         raise InputError("a fleet layout needs at least one target")
     return np.column_stack([t, np.zeros(len(t))])
@@ -271,17 +223,17 @@ def shared_circle(
     r_max = max(r_min, float(settings.shared_radius_max_m))
     step = float(settings.shared_center_step_m)
     evaluations = 0
-    keepouts: dict[float, _Keepout] = {}
+    keepouts: dict[float, Keepout] = {}
 
     def clamp(c: np.ndarray) -> np.ndarray:
-        return _clamp(c, flight_area)
+        return clamp_to_area(c, flight_area)
 
     def feasible(c: np.ndarray, r: np.ndarray) -> np.ndarray:
         if not obstacles:
             return np.ones(len(c), bool)
         ok = np.ones(len(c), bool)
         for rad in np.unique(r):
-            ko = keepouts.setdefault(float(rad), _Keepout(obstacles, float(rad)))
+            ko = keepouts.setdefault(float(rad), Keepout(obstacles, float(rad)))
             sel = r == rad
             ok[sel] = ko.ok(c[sel])
         return ok

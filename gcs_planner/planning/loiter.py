@@ -10,7 +10,7 @@ group of targets ``g`` (on the ground, z = 0) is
     V(c) = 1 / (K |g|)  sum_k sum_{j in g}  visible(p_k(c), target_j)
 
 with the camera at ``p_k`` aimed at the group's centroid on the ground and
-``visible`` the camera model of :func:`~gcs_planner.planning.visibility.camera_visible`.
+``visible`` the camera model of :func:`~gcs_planner.planning.camera.camera_visible`.
 :func:`circle_visibility` computes it for many centres in one line-of-sight
 batch; every optimiser here is judged by that number.
 
@@ -59,11 +59,15 @@ from __future__ import annotations
 
 __all__ = [
     "CircleOverlap",
+    "Keepout",
     "LoiterCircle",
     "LoiterPlan",
     "LoiterSettings",
+    "check_xy",
     "circle_points",
     "circle_visibility",
+    "clamp_to_area",
+    "loiter_flight_area",
     "mean_slant_range",
     "optimise_circle",
     "paper_circle",
@@ -71,107 +75,19 @@ __all__ = [
 ]
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
 from ..errors import InputError
-from ..model import Airframe, Area, Building, Camera, Group
+from ..model import Airframe, Area, Building, Camera, CircleOverlap, Group, LoiterCircle, LoiterPlan
 from ..settings import LoiterSettings
+from .camera import boresight_towards, in_camera_cone
 from .city import buildings_containing
-from .visibility import LineOfSight, boresight_towards, in_camera_cone
+from .line_of_sight import LineOfSight
 
 _V_TIE = 1e-12  # V values closer than this are a tie (V is a multiple of 1 / (K n))
-
-
-# --------------------------------------------------------------------------- data
-
-
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class LoiterCircle:
-    """The loiter circle chosen for one group.
-
-    Attributes
-    ----------
-    group : int
-        The group's id.
-    center_m : (float, float), ENU m
-    radius_m : float, m
-        ``airframe.turn_radius_min_m``.
-    altitude_m : float, m
-    direction : {"ccw", "cw"}
-    visibility : float
-        V at the chosen centre, in [0, 1].
-    visibility_centroid : float
-        V of the circle centred on the group's centroid.
-    visibility_paper : float or None
-        V at the paper method's centre (None when it was not run).
-    center_paper_m : (float, float) or None, ENU m
-        The paper method's centre.
-    mean_slant_range_m : float, m
-        Mean UAV-target distance (3-D, UAV at ``altitude_m``, targets on the
-        ground) over the K circle points and the targets in the objective
-        (:func:`mean_slant_range`); at least ``altitude_m``.  NaN when the
-        objective has no targets.
-    aim_m : (float, float), ENU m
-        Where the camera is aimed (the centroid of the targets in the objective).
-    n_targets : int
-        Targets in the objective (the group's targets on free ground).
-    evaluations : int
-        Centres whose V (full or screening) was computed.
-    """
-
-    group: int
-    center_m: tuple[float, float]
-    radius_m: float
-    altitude_m: float
-    direction: Literal["ccw", "cw"]
-    visibility: float
-    visibility_centroid: float
-    visibility_paper: float | None
-    center_paper_m: tuple[float, float] | None
-    mean_slant_range_m: float
-    aim_m: tuple[float, float]
-    n_targets: int
-    evaluations: int
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class CircleOverlap:
-    """Two circles closer than the sum of their radii.
-
-    Attributes
-    ----------
-    groups : (int, int)
-        The two groups' ids, ascending.
-    distance_m : float, m
-        Distance between the centres.
-    """
-
-    groups: tuple[int, int]
-    distance_m: float
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class LoiterPlan:
-    """Circles for all groups.
-
-    Attributes
-    ----------
-    circles : tuple of LoiterCircle
-        In the order of the groups given.
-    overlaps : tuple of CircleOverlap
-    warnings : tuple of str
-    """
-
-    circles: tuple[LoiterCircle, ...]
-    overlaps: tuple[CircleOverlap, ...]
-    warnings: tuple[str, ...] = ()
 
 
 # --------------------------------------------------------------------------- objective
@@ -285,8 +201,8 @@ def mean_slant_range(
     InputError
         Wrong shapes or non-finite coordinates.
     """
-    tgt = _check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
-    c = _check_xy("center_m", center_m)
+    tgt = check_xy("targets_m", np.asarray(targets_m, dtype=float).reshape(-1, 2))
+    c = check_xy("center_m", center_m)
     if len(tgt) == 0:
         return float("nan")
     pts = circle_points(c[:1], float(radius_m), float(altitude_m), samples)[0]
@@ -331,13 +247,26 @@ def circle_visibility(
         No targets, wrong shapes or non-finite coordinates.
     """
     tgt = _check_targets(targets_m)
-    c = _check_xy("centers_m", centers_m)
-    aim = tgt.mean(axis=0) if aim_m is None else _check_xy("aim_m", aim_m)[0]
+    c = check_xy("centers_m", centers_m)
+    aim = tgt.mean(axis=0) if aim_m is None else check_xy("aim_m", aim_m)[0]
     obj = _Objective(tgt, aim, los=los, airframe=airframe, camera=camera, samples=samples)
     return obj.score(c)[0]
 
 
-def _check_xy(name: str, arr: object) -> np.ndarray:
+def check_xy(name: str, arr: object) -> np.ndarray:
+    """Points as a float (n, 2) array of ENU metres, one point (2,) as (1, 2).
+
+    Parameters
+    ----------
+    name : str
+        How to name the argument in an error.
+    arr : array-like, (n, 2) or (2,), ENU m
+
+    Raises
+    ------
+    InputError
+        Another shape, or non-finite coordinates (the first rows are named).
+    """
     a = np.asarray(arr, dtype=float)
     if a.ndim == 1 and a.shape[0] == 2:
         a = a[None, :]
@@ -350,7 +279,7 @@ def _check_xy(name: str, arr: object) -> np.ndarray:
 
 
 def _check_targets(targets_m: object) -> np.ndarray:
-    tgt = _check_xy("targets_m", targets_m)
+    tgt = check_xy("targets_m", targets_m)
     if len(tgt) == 0:
         raise InputError("a loiter circle needs at least one target: the group is empty")
     return tgt
@@ -372,8 +301,16 @@ def _best_index(v: np.ndarray, s: np.ndarray) -> int:
 # --------------------------------------------------------------------------- feasibility
 
 
-class _Keepout:
-    """Circles must not pass over buildings that reach the flight altitude."""
+class Keepout:
+    """Circles must not pass over buildings that reach the flight altitude.
+
+    Parameters
+    ----------
+    obstacles : sequence of Building
+        The buildings to keep out of (those that reach the flight altitude).
+    radius_m : float, m
+        The radius of the circles tested.
+    """
 
     def __init__(self, obstacles: Sequence[Building], radius_m: float) -> None:
         self.radius = radius_m
@@ -395,18 +332,21 @@ class _Keepout:
         return out
 
     def ok(self, centers: np.ndarray) -> np.ndarray:
+        """(c,) bool: the circle of each centre meets no obstacle."""
         return ~self.hits(centers).any(axis=1)
 
 
 # --------------------------------------------------------------------------- optimisers
 
 
-def _flight_area(area: Area, radius_m: float, settings: LoiterSettings) -> Area:
+def loiter_flight_area(area: Area, radius_m: float, settings: LoiterSettings) -> Area:
+    """Where loiter centres may be: the area grown by ``settings.flight_margin_m`` (default: the radius)."""
     margin = radius_m if settings.flight_margin_m is None else settings.flight_margin_m
     return area.grown(margin)
 
 
-def _clamp(centers: np.ndarray, fa: Area) -> np.ndarray:
+def clamp_to_area(centers: np.ndarray, fa: Area) -> np.ndarray:
+    """Centres (c, 2) ENU m moved to the nearest point of ``fa`` (clipped per axis), (c, 2)."""
     c = np.asarray(centers, dtype=float).reshape(-1, 2)
     return np.column_stack([np.clip(c[:, 0], fa.x_min_m, fa.x_max_m), np.clip(c[:, 1], fa.y_min_m, fa.y_max_m)])
 
@@ -424,7 +364,7 @@ class _Pool:
         self.v.append(np.asarray(v, dtype=float))
         self.s.append(np.asarray(s, dtype=float))
 
-    def best(self, keepout: _Keepout) -> tuple[np.ndarray, float, float]:
+    def best(self, keepout: Keepout) -> tuple[np.ndarray, float, float]:
         c, v, s = np.vstack(self.c), np.concatenate(self.v), np.concatenate(self.s)
         feasible = keepout.ok(c)
         pick = np.flatnonzero(feasible) if feasible.any() else np.arange(len(c))
@@ -486,11 +426,11 @@ def _screen_set(
         ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
         cells = np.column_stack([ix.ravel(), iy.ravel()]) + rng.uniform(0.0, 1.0, (nx * ny, 2))
         parts.append(np.array([fa.x_min_m, fa.y_min_m]) + cells * np.array([w / nx, h / ny]))
-    return _clamp(np.vstack(parts), fa) if parts else np.zeros((0, 2))
+    return clamp_to_area(np.vstack(parts), fa) if parts else np.zeros((0, 2))
 
 
 def _local_search(
-    obj: _Objective, start: np.ndarray, fa: Area, keepout: _Keepout, settings: LoiterSettings, pool: _Pool
+    obj: _Objective, start: np.ndarray, fa: Area, keepout: Keepout, settings: LoiterSettings, pool: _Pool
 ) -> None:
     """Compass pattern search on the cheap V (every ``local_stride``-th circle
     point) from ``start``; the best points it visits are scored on the full V
@@ -505,7 +445,7 @@ def _local_search(
     polls = 0
     use_diag = False
     while step >= settings.local_tolerance_m and polls < settings.local_max_polls:
-        cand = _clamp(c[None, :] + step * (diagonals if use_diag else axes), fa)
+        cand = clamp_to_area(c[None, :] + step * (diagonals if use_diag else axes), fa)
         cand = cand[np.linalg.norm(cand - c, axis=1) > 1e-9]
         cand = cand[keepout.ok(cand)] if len(cand) else cand
         polls += 1
@@ -561,7 +501,7 @@ def paper_circle(
     tgt = _check_targets(targets_m)
     aim = tgt.mean(axis=0)
     obj = _Objective(tgt, aim, los=los, airframe=airframe, camera=camera, samples=settings.samples)
-    start = _clamp(aim, flight_area)[0]
+    start = clamp_to_area(aim, flight_area)[0]
     v0, s0, cost = obj.score(start, counts=True)
     pool = _Pool()
     c = _paper_search(obj, start, cost[0], flight_area, settings, pool)
@@ -617,8 +557,8 @@ def optimise_circle(
     aim = tgt.mean(axis=0)
     r = airframe.turn_radius_min_m
     obj = _Objective(tgt, aim, los=los, airframe=airframe, camera=camera, samples=settings.samples)
-    keepout = _Keepout(obstacles, r)
-    centroid = _clamp(aim, flight_area)[0]
+    keepout = Keepout(obstacles, r)
+    centroid = clamp_to_area(aim, flight_area)[0]
     pool = _Pool()
 
     # the centroid circle (its blocked counts are the paper's point costs)
@@ -723,13 +663,13 @@ def plan_circles(
         A group with no members, a member index out of range, or non-finite
         coordinates.
     """
-    pos = _check_xy("positions_m", np.asarray(positions_m, dtype=float).reshape(-1, 2))
+    pos = check_xy("positions_m", np.asarray(positions_m, dtype=float).reshape(-1, 2))
     r = airframe.turn_radius_min_m
-    fa = _flight_area(area, r, settings)
+    fa = loiter_flight_area(area, r, settings)
     warnings: list[str] = []
     inside = buildings_containing(buildings, pos) if len(buildings) else np.full(len(pos), -1)
     tall = [b for b in buildings if b.height_m >= airframe.altitude_m]
-    keepout = _Keepout(tall, r)
+    keepout = Keepout(tall, r)
     circles: list[LoiterCircle] = []
     for g in groups:
         members = np.asarray(g.members, dtype=np.int64)
@@ -746,7 +686,7 @@ def plan_circles(
                 + (f" (ids {shown})" if ids else "")
             )
         if len(free) == 0:
-            c = _clamp(pos[members].mean(axis=0), fa)[0]
+            c = clamp_to_area(pos[members].mean(axis=0), fa)[0]
             warnings.append(f"group {g.id}: every target is inside a building; circle centred on the centroid, visibility 0")
             circles.append(
                 LoiterCircle(

@@ -51,7 +51,6 @@ __all__ = [
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -66,65 +65,11 @@ from ..mav_enums import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    MAV_MISSION_TYPE_MISSION,
 )
-from ..model import Origin
+from ..model import CircleLike, MissionItem, Origin, Transition
 from .dubins import path_poses
-from .transition import CircleLike, Transition
 
 Flavour = Literal["ardupilot", "px4"]
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class MissionItem:
-    """One mission item with the fields of MAVLink's MISSION_ITEM_INT.
-
-    Attributes
-    ----------
-    seq : int
-    frame : int
-        ``MAV_FRAME``.
-    command : int
-        ``MAV_CMD``.
-    current, autocontinue : int (0 or 1)
-    param1, param2, param3, param4 : float
-    x, y : int
-        Latitude and longitude, degrees x 1e7 (0 where unused).
-    z : float
-        Altitude, m (relative to home in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``).
-    mission_type : int
-        ``MAV_MISSION_TYPE``.
-    """
-
-    seq: int
-    frame: int
-    command: int
-    current: int = 0
-    autocontinue: int = 1
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    mission_type: int = MAV_MISSION_TYPE_MISSION
-
-    @property
-    def lat_deg(self) -> float:
-        return self.x * 1e-7
-
-    @property
-    def lon_deg(self) -> float:
-        return self.y * 1e-7
-
-    def to_json(self) -> dict[str, Any]:
-        """The item as a JSON-ready dict (the plan JSON's ``missions[].items[]``)."""
-        return asdict(self)
-
-
-
-
 
 
 LoiterKey = tuple[float, float, float, str]

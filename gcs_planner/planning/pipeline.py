@@ -19,16 +19,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..mav_enums import MAV_CMD_NAV_WAYPOINT
-from ..model import Grouping, Plan, Scenario, Tracks, VehicleState
+from ..model import Grouping, Plan, Tracks, VehicleState
+from ..scenario import Scenario
 from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles
 from .city import buildings_containing, tall_buildings
 from .grouping import group_targets
 from .layout import NO_TARGETS_GROUP, SHARED_GROUP, FleetLayout, choose_layout, group_label
-from .loiter import LoiterCircle, _flight_area, circle_visibility, mean_slant_range, plan_circles
+from .loiter import LoiterCircle, circle_visibility, loiter_flight_area, mean_slant_range, plan_circles
 from .missions import LoiterKey, MissionItem, build_mission
 from .transition import Transition, plan_transition
-from .visibility import LineOfSight
+from .line_of_sight import LineOfSight
 
 Clock = Callable[[], float]
 """A monotonic clock in seconds (``time.perf_counter``)."""
@@ -285,7 +286,7 @@ def _layout(
         )
     return choose_layout(
         circles, xy, n, los=ctx.los, airframe=airframe, camera=scenario.camera,
-        flight_area=_flight_area(scenario.area, airframe.turn_radius_min_m, settings), settings=settings,
+        flight_area=loiter_flight_area(scenario.area, airframe.turn_radius_min_m, settings), settings=settings,
         obstacles=[scenario.buildings[i] for i in tall_buildings(scenario.buildings, airframe.altitude_m)],
         previous_shared=prev,
     )

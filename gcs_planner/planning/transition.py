@@ -64,105 +64,19 @@ __all__ = [
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal, Protocol
+from typing import Literal
 
 import numpy as np
 
 from ..errors import InputError
-from ..model import Airframe, VehicleState
+from ..model import Airframe, CircleLike, CircleSpec, StartSituation, Transition, VehicleState
 from ..settings import TransitionSettings
 from .dubins import WORDS, advance, path_poses, segment_curvatures, shortest_to_circle
 
 Method = Literal["dubins", "tree"]
 TreeCost = Literal["min_node", "path_sum"]
-Direction = Literal["cw", "ccw"]
-StartSituation = Literal["on_circle", "wrong_way", "inside", "outside"]
 
 _G_M_S2 = 9.80665
-
-
-class CircleLike(Protocol):
-    """What the transition, assignment and mission code need of a loiter circle."""
-
-    @property
-    def center_m(self) -> tuple[float, float] | np.ndarray: ...  # (2,) ENU m
-
-    @property
-    def radius_m(self) -> float: ...
-
-    @property
-    def altitude_m(self) -> float: ...  # above the origin / home
-
-    @property
-    def direction(self) -> str: ...  # "cw" or "ccw"
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class CircleSpec:
-    """A plain loiter circle (any object with these attributes will do).
-
-    Attributes
-    ----------
-    center_m : (float, float), ENU m
-    radius_m : float, m
-    altitude_m : float, m above home
-    direction : "cw" or "ccw"
-    """
-
-    center_m: tuple[float, float]
-    radius_m: float
-    altitude_m: float
-    direction: Direction = "ccw"
-
-
-
-
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Transition:
-    """One vehicle's path onto its circle.
-
-    Attributes
-    ----------
-    vehicle_id : int
-    method : "dubins" or "tree"
-    join_time_s : float, s
-        Time from now to the join (the last state).
-    states : (T, 5) float
-        Columns ``t_s, x_m, y_m, course_rad, speed_m_s``: every
-        ``sample_period_s`` from 0, then the join instant; course unwrapped
-        along the path.
-    pieces : (K, 2) float
-        The path as constant-curvature pieces, columns ``length_m,
-        curvature_1_m`` (+ turns left), from the first state.
-    join_angle_rad : float
-        Polar angle of the last state about the circle's centre, ``[0, 2 pi)``.
-    start : str
-        The start situation (module docstring).
-    converged : bool
-        Whether the path ends on the circle in the loiter direction.
-    word : str
-        The Dubins word (``"RSL"``), ``""`` for a tree path or an instant join.
-    """
-
-    vehicle_id: int
-    method: Method
-    join_time_s: float
-    states: np.ndarray
-    pieces: np.ndarray
-    join_angle_rad: float
-    start: StartSituation
-    converged: bool
-    word: str = ""
-
-    def __post_init__(self) -> None:
-        for name in ("states", "pieces"):
-            arr = np.array(getattr(self, name), dtype=float, copy=True)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-
-    @property
-    def speed_m_s(self) -> float:
-        return float(self.states[0, 4])
 
 
 # --------------------------------------------------------------------------- helpers

@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.cli_args import OneLineParser, bounded_float, bounded_int, positive_float, seed
-from gcs_planner.config import load_scenario
+from gcs_planner.config import load_config
 from gcs_planner.errors import ConfigError, GcsPlannerError
-from gcs_planner.model import Scenario
+from gcs_planner.runtime_config import RuntimeConfig
+from gcs_planner.scenario import Scenario
 
 from .export import map_paths, summary_document, write_map, write_summary
 from .metrics import summarise
@@ -65,8 +66,8 @@ def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def montecarlo_settings(args: argparse.Namespace, scenario: Scenario) -> MonteCarloSettings:
-    """The run's settings from the options (and the config's random city size)."""
+def montecarlo_settings(args: argparse.Namespace, scenario: Scenario, runtime: RuntimeConfig) -> MonteCarloSettings:
+    """The run's settings from the options (and the config's random city size, ``sitl:`` and ``daemon.circle_tolerance_m``)."""
     count = args.buildings
     if count is None:
         count = sum(1 for b in scenario.buildings if b.name.startswith("random[")) or RandomCitySpec().count
@@ -79,6 +80,8 @@ def montecarlo_settings(args: argparse.Namespace, scenario: Scenario) -> MonteCa
         targets_inside=len(scenario.targets) or MonteCarloSettings().targets_inside,
         evasion_trigger=args.evasion_trigger,
         snapshots=args.snapshots,
+        sitl=runtime.sitl,
+        circle_tolerance_m=runtime.daemon.circle_tolerance_m,
     )
 
 
@@ -100,9 +103,10 @@ def _config_record(path: Path, scenario: Scenario, settings: MonteCarloSettings)
             "tree": {"n_s": p.transition.tree_branches, "dt_s": p.transition.tree_step_s, "N": p.transition.tree_horizon,
                      "alpha": p.transition.tree_alpha},
         },
-        "sitl_targets": asdict(scenario.sitl.targets),
-        "sitl_gmti": asdict(scenario.sitl.gmti),
-        "montecarlo": asdict(settings),
+        "sitl_targets": asdict(settings.sitl.targets),
+        "sitl_gmti": asdict(settings.sitl.gmti),
+        # the run's own settings (the SITL's are above, as they always were)
+        "montecarlo": {k: v for k, v in asdict(settings).items() if k not in ("sitl", "circle_tolerance_m")},
     }
 
 
@@ -159,14 +163,15 @@ def run_montecarlo(args: argparse.Namespace) -> int:
     """Run ``gcs-planner montecarlo``; returns the exit status (0, or 2 for a user's mistake)."""
     path = Path(args.config) if args.config else _DEFAULT_CONFIG
     try:
-        scenario = load_scenario(path, require_vehicles=True)
+        config = load_config(path, require_vehicles=True)
+        scenario = config.scenario
         if not (args.maps >= 1 and math.isfinite(args.minutes) and args.minutes > 0):  # also when called without the parser
             raise GcsPlannerError("--maps must be at least 1 and --minutes positive")
         if args.fov is not None:
             if not 0 < args.fov <= 180:
                 raise GcsPlannerError(f"--fov {args.fov:g}: must be in (0, 180]")
             scenario = replace(scenario, camera=replace(scenario.camera, fov_deg=args.fov))
-        settings = montecarlo_settings(args, scenario)
+        settings = montecarlo_settings(args, scenario, config.runtime)
         doc = run_to_directory(scenario, settings, args.out, workers=args.workers, scheduler=args.scheduler,
                                config_path=path, quiet=args.quiet)
     except ConfigError as exc:

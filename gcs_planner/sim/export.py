@@ -24,7 +24,8 @@ import numpy as np
 
 from gcs_planner.errors import InputError
 from gcs_planner.model import Building, Camera
-from gcs_planner.planning.visibility import LineOfSight, camera_visible
+from gcs_planner.planning.camera import judge_visible
+from gcs_planner.planning.line_of_sight import LineOfSight
 
 from .metrics import Summary, visible_fraction
 from .montecarlo import MapResult
@@ -78,10 +79,7 @@ def recompute_map(arrays: dict[str, np.ndarray], meta: dict[str, Any], *, backen
     n_t, n = xy.shape[:2]
     visible = np.zeros((n_t, n), bool)
     for t in range(n_t):
-        if n == 0 or uav.shape[1] == 0:
-            continue
-        tgt = np.column_stack([xy[t], np.zeros(n)])
-        visible[t] = camera_visible(los, uav[t], bore[t], tgt, camera).any(axis=0)
+        visible[t] = judge_visible(los, uav[t], bore[t], xy[t], camera)  # the simulator's judge
     a = meta["area"]
     in_area = (xy[..., 0] >= a["x_m"][0]) & (xy[..., 0] <= a["x_m"][1]) & (xy[..., 1] >= a["y_m"][0]) & (xy[..., 1] <= a["y_m"][1])
     return visible, visible_fraction(visible, in_area)

@@ -42,10 +42,11 @@ the minimum turn radius at the current airspeed.
 Cameras are pointed every second from the latest GMTI scan (the detections
 whose track ids are in the vehicle's group): ``camera.boresight: centroid`` at
 their centroid on the ground (the plan's centroid when none is detected),
-``max_coverage`` by :func:`~gcs_planner.planning.visibility.boresight_max_coverage`.
+``max_coverage`` by :func:`~gcs_planner.planning.camera.boresight_max_coverage`
+(:func:`~gcs_planner.planning.camera.point_cameras`, as the demo points them).
 
 The metric, judged from ground truth every second with the camera model
-(:func:`~gcs_planner.planning.visibility.camera_visible`): the fraction of the
+(:func:`~gcs_planner.planning.camera.judge_visible`, the demo's judge too): the fraction of the
 targets inside the area that some UAV's camera sees.  It is computed on the
 float32 values exported, so anyone can recompute it from the exports alone
 (:mod:`.export`).
@@ -69,13 +70,14 @@ from shapely.geometry import Polygon
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.geo import geodetic_to_enu
 from gcs_planner.mavlink.link import mavlink2 as _m
-from gcs_planner.model import Area, Building, Plan, Scenario, Tracks, VehicleState
+from gcs_planner.model import Area, Building, Plan, Tracks, VehicleState
+from gcs_planner.scenario import Scenario
 from gcs_planner.planning.city import random_buildings, sample_free_ground
 from gcs_planner.planning.missions import LoiterKey, MissionItem, loiter_changed, loiter_key
 from gcs_planner.planning.phasing import SPEED_STEP_M_S, plan_speeds
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 from gcs_planner.planning.transition import build_tree, tree_decision
-from gcs_planner.planning.visibility import boresight_max_coverage, boresight_towards, camera_visible
+from gcs_planner.planning.camera import camera_visible, judge_visible, point_cameras
 from gcs_planner.tracks.gmti import Detection, parse_line, split_lines
 from gcs_planner.tracks.table import TrackReport, TrackTable
 from sitl.autopilot import MODES
@@ -83,7 +85,7 @@ from sitl.dynamics import G_M_S2
 from sitl.gmti import GmtiSensor, encode_records
 from sitl.mission import item_from_message
 from sitl.sim import Simulation
-from sitl.world import World, nadir_camera_visible
+from sitl.world import World
 
 from .metrics import visible_fraction
 from .settings import MonteCarloSettings
@@ -316,28 +318,18 @@ def _point_cameras(
     scenario: Scenario, ctx: PlanningContext, uav: np.ndarray, vids: list[int], tasks: dict[int, _Task],
     det_ids: np.ndarray, det_xy: np.ndarray,
 ) -> np.ndarray:
-    """Boresights (a, 3) from the latest GMTI picture and each vehicle's group."""
-    out = np.tile(_DOWN, (len(vids), 1))
-    policy = scenario.camera.boresight
-    if policy == "max_coverage":
-        inside = scenario.area.contains(det_xy)
-        if inside.any():
-            xyz = np.column_stack([det_xy[inside], np.zeros(int(inside.sum()))])
-            return boresight_max_coverage(uav, xyz, scenario.camera, los=ctx.los, joint=True)
+    """Boresights (a, 3) from the latest GMTI picture and each vehicle's group (:func:`point_cameras`)."""
+    aims = np.full((len(vids), 2), np.nan)
+    groups = []
     for i, vid in enumerate(vids):
         task = tasks.get(vid)
-        if task is None:
-            continue
-        mine = det_xy[np.isin(det_ids, task.members)] if len(task.members) else np.zeros((0, 2))
-        if len(mine) == 0:
-            out[i] = boresight_towards(uav[i : i + 1], np.array([task.aim_m[0], task.aim_m[1], 0.0]))[0]
-            continue
-        xyz = np.column_stack([mine, np.zeros(len(mine))])
-        if policy == "max_coverage":
-            out[i] = boresight_max_coverage(uav[i : i + 1], xyz, scenario.camera, los=ctx.los)[0]
-        else:
-            out[i] = boresight_towards(uav[i : i + 1], xyz.mean(axis=0))[0]
-    return out
+        if task is not None:
+            aims[i] = task.aim_m
+        members = task.members if task is not None else ()
+        groups.append(det_xy[np.isin(det_ids, members)] if len(members) else np.zeros((0, 2)))
+    return point_cameras(
+        uav, scenario.camera, los=ctx.los, area=scenario.area, picture_xy=det_xy, aims_xy=aims, groups_xy=groups
+    )
 
 
 def _tree_rolls(sim: Simulation, scenario: Scenario, vids: list[int], tasks: dict[int, _Task], speed_m_s: np.ndarray) -> np.ndarray:
@@ -399,7 +391,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     scenario = replace(base, buildings=buildings, targets=Tracks.empty(), vehicles=vehicles, city_mesh=None, warnings=())
     ctx = PlanningContext.from_scenario(scenario)
     camera = scenario.camera
-    sim = Simulation(scenario, scenario.sitl, world=False, limit_turn_radius=True)
+    sim = Simulation(scenario, settings.sitl, world=False, limit_turn_radius=True)
     vids = [v.id for v in sim.vehicles]
     index_of = {vid: i for i, vid in enumerate(vids)}
     n_air = len(vids)
@@ -407,15 +399,15 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
 
     def seen_now(uav_xyz: np.ndarray, tgt_xyz: np.ndarray) -> np.ndarray:
         if settings.evasion_trigger == "nadir":
-            return nadir_camera_visible(ctx.los.blocked, uav_xyz, tgt_xyz, camera)
+            return camera_visible(ctx.los.blocked, uav_xyz, None, tgt_xyz, camera)  # the SITL world's nadir camera
         return camera_visible(ctx.los, uav_xyz, boresight[0], tgt_xyz, camera)
 
-    target_settings = scenario.sitl.targets
+    target_settings = settings.sitl.targets
     world = World(
         buildings=buildings, area=world_area, camera=camera, tracks=population, settings=target_settings,
         los=ctx.los.blocked, visible=seen_now, rng=rng_world,
     )
-    gmti = GmtiSensor(scenario.sitl.gmti, area, scenario.origin)
+    gmti = GmtiSensor(settings.sitl.gmti, area, scenario.origin)
     table = TrackTable()
     window_s = table.settings.timeout_s
     scans: deque[tuple[float, list[dict[str, Any]]]] = deque()
@@ -484,7 +476,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
                     plan_ms[key] = plan_ms.get(key, 0.0) + val
                 tasks = _tasks(plan)
                 if settings.guidance == "mission":
-                    _upload(sim, plan, index_of, flown, scenario.daemon.circle_tolerance_m)
+                    _upload(sim, plan, index_of, flown, settings.circle_tolerance_m)
         if settings.guidance == "mission" and plan is not None:
             stages.start("planning")
             _keep_phases(sim, plan, scenario, truth.aircraft_xyz_m, truth.course_rad, vids, index_of, commanded)
@@ -499,7 +491,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
         xy32 = tgt.positions_m.astype(np.float32)
         uav32 = uav.astype(np.float32)
         bore32 = bore.astype(np.float32)
-        vis = judge_visible(ctx, uav32, bore32, xy32, camera)
+        vis = judge_visible(ctx.los, uav32, bore32, xy32, camera)
         xy_out[k], uav_out[k], bore_out[k], vis_out[k] = xy32, uav32, bore32, vis
         inside_out[k] = area.contains(xy32.astype(np.float64))
         if k >= n_t - 61:
@@ -525,28 +517,6 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     )
 
 
-def judge_visible(ctx: PlanningContext, uav32: np.ndarray, bore32: np.ndarray, xy32: np.ndarray, camera: Any) -> np.ndarray:
-    """Ground-truth visibility of every target at one instant, from the exported float32 values.
-
-    Parameters
-    ----------
-    ctx : PlanningContext
-        The city's line of sight.
-    uav32, bore32 : (a, 3) float32, ENU m and unit vectors
-    xy32 : (n, 2) float32, ENU m (targets on the ground, z = 0)
-    camera : Camera
-
-    Returns
-    -------
-    (n,) bool
-        Seen by at least one UAV's camera.
-    """
-    if len(xy32) == 0 or len(uav32) == 0:
-        return np.zeros(len(xy32), bool)
-    tgt = np.column_stack([xy32.astype(np.float64), np.zeros(len(xy32))])
-    return camera_visible(ctx.los, uav32.astype(np.float64), bore32.astype(np.float64), tgt, camera).any(axis=0)
-
-
 def _meta(
     scenario: Scenario, settings: MonteCarloSettings, index: int, buildings: tuple[Building, ...], built: float,
     n_pop: int, mean: float, ctx: PlanningContext,
@@ -565,7 +535,7 @@ def _meta(
             "turn_radius_min_m": af.turn_radius_min_m,
             "altitude_m": af.altitude_m,
         },
-        "targets_speed_max_m_s": scenario.sitl.targets.speed_max_m_s,
+        "targets_speed_max_m_s": settings.sitl.targets.speed_max_m_s,
         "targets": n_pop,
         "built_fraction": built,
         "line_of_sight": ctx.los.backend,

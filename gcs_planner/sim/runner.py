@@ -17,7 +17,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from gcs_planner.errors import InputError
-from gcs_planner.model import Scenario
+from gcs_planner.scenario import Scenario
 
 from .montecarlo import MapResult, run_map
 from .settings import MonteCarloSettings

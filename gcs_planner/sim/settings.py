@@ -13,6 +13,9 @@ __all__ = ["EvasionTrigger", "Guidance", "MonteCarloSettings", "RandomCitySpec"]
 from dataclasses import dataclass, field
 from typing import Literal
 
+from gcs_planner.settings import DaemonSettings
+from gcs_planner.sitl_settings import SitlSettings
+
 Guidance = Literal["mission", "tree"]
 EvasionTrigger = Literal["nadir", "camera"]
 
@@ -73,6 +76,13 @@ class MonteCarloSettings:
         Start every aircraft with a random heading (the paper's section 4).
     snapshots : int
         Maps (the first ones) that get a ``maps/map-NNN.png`` snapshot.
+    sitl : SitlSettings
+        The config's ``sitl:`` section: the simulated aircraft, the targets'
+        motion and the GMTI sensor (the runtime configuration's ``sitl``; the
+        link settings and the signing key never reach the workers).
+    circle_tolerance_m : float, m
+        The config's ``daemon.circle_tolerance_m``: a new plan's circle this
+        close to the flown one is not uploaded again (as the daemon does).
     """
 
     maps: int = 100
@@ -87,6 +97,8 @@ class MonteCarloSettings:
     targets_update_hz: float = 2.0
     random_headings: bool = True
     snapshots: int = 3
+    sitl: SitlSettings = field(default_factory=SitlSettings)
+    circle_tolerance_m: float = DaemonSettings().circle_tolerance_m
 
     @property
     def seconds(self) -> int:
