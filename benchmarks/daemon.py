@@ -17,7 +17,6 @@ feed.  The ground station talks to it over real UDP sockets.
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import signal
 import socket
@@ -28,20 +27,17 @@ import tempfile
 import time
 from pathlib import Path
 
-# benchmarks/sitl.py is named like the package: keep this folder off the path
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-from rich.console import Console  # noqa: E402
-from rich.table import Table  # noqa: E402
+import numpy as np
+import yaml
+from rich.console import Console
+from rich.table import Table
 
-from gcs_planner.config import load_config  # noqa: E402
-from gcs_planner.mavlink.link import PymavlinkLink  # noqa: E402
-from gcs_planner.mavlink.mission_protocol import RetryPolicy, UploadMachine, run  # noqa: E402
-from gcs_planner.planning.missions import MissionItem  # noqa: E402
-from gcs_planner.runtime import build_daemon  # noqa: E402
+from gcs_planner.config.loader import load_config
+from gcs_planner.mavlink.link import PymavlinkLink
+from gcs_planner.mavlink.mission_protocol import RetryPolicy, UploadMachine, run
+from gcs_planner.planning.missions import MissionItem
+from gcs_planner.app.runtime import build_daemon
 
 
 def _free_port() -> int:

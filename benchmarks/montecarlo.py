@@ -15,25 +15,20 @@ per (buildings, fov) cell and the time per stage.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
-# benchmarks/sitl.py is named like the package: keep this folder off the path (here and in the workers)
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from gcs_planner.config import load_scenario  # noqa: E402
-from gcs_planner.sim.metrics import summarise  # noqa: E402
-from gcs_planner.sim.montecarlo import STAGES  # noqa: E402
-from gcs_planner.sim.plots import plot_figure8  # noqa: E402
-from gcs_planner.sim.runner import run_maps  # noqa: E402
-from gcs_planner.sim.settings import MonteCarloSettings, RandomCitySpec  # noqa: E402
+from gcs_planner.config.loader import load_scenario
+from gcs_planner.sim.metrics import summarise
+from gcs_planner.sim.montecarlo import STAGES
+from gcs_planner.sim.plots import plot_figure8
+from gcs_planner.sim.runner import run_maps
+from gcs_planner.sim.settings import MonteCarloSettings, RandomCitySpec
 
 ROOT = Path(__file__).resolve().parents[1]
 

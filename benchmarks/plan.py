@@ -20,7 +20,7 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from gcs_planner.config import scenario_from_mapping
+from gcs_planner.config.loader import scenario_from_mapping
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 
 ROOT = Path(__file__).resolve().parents[1]

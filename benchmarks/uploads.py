@@ -32,24 +32,20 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import sys
 import time
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from gcs_planner.config import load_scenario  # noqa: E402
-from gcs_planner.faultproxy import FaultProxy, Faults  # noqa: E402
-from gcs_planner.mavlink.link import PymavlinkLink  # noqa: E402
-from gcs_planner.mavlink.link import mavlink2 as m  # noqa: E402
-from gcs_planner.mavlink.mission_protocol import RetryPolicy, RttEstimator  # noqa: E402
-from gcs_planner.planning.pipeline import build_plan  # noqa: E402
-from gcs_planner.sitl_settings import SitlSettings  # noqa: E402
-from sitl.sim import Simulation  # noqa: E402
-from sitl.testing import SimThread, upload_verified  # noqa: E402
+from gcs_planner.config.loader import load_scenario
+from gcs_planner.tools.faultproxy import FaultProxy, Faults
+from gcs_planner.mavlink.link import PymavlinkLink
+from gcs_planner.mavlink.link import mavlink2 as m
+from gcs_planner.mavlink.mission_protocol import RetryPolicy, RttEstimator
+from gcs_planner.planning.pipeline import build_plan
+from sitl.settings import SitlSettings
+from sitl.sim import Simulation
+from sitl.testing import SimThread, upload_verified
 
 POLICIES = {
     "adaptive": ("adaptive (default: RTT, 0.2-1.5 s, 9 s patience)", RetryPolicy()),

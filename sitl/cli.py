@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from gcs_planner.cli_args import OneLineParser, bounded_int, positive_float, seed
 from gcs_planner.errors import ConfigError, GcsPlannerError
 from gcs_planner.settings import SigningKeySpec
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 
 _log = logging.getLogger("gcs-sitl")
 
@@ -79,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        from gcs_planner.config import load_config
+        from gcs_planner.config.loader import load_config
 
         from .endpoints import open_endpoints
         from .gmti import open_feed

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 from gcs_planner.errors import LinkError, SitlError
-from gcs_planner.hostport import PORT_MAX, parse_host_port
+from gcs_planner.mavlink.hostport import PORT_MAX, parse_host_port
 from gcs_planner.mavlink.link import PymavlinkLink
 
 from .sim import Simulation

@@ -48,7 +48,7 @@ import numpy as np
 from gcs_planner.errors import SitlError
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.model import Area, Origin
-from gcs_planner.sitl_settings import GmtiSettings
+from sitl.settings import GmtiSettings
 
 FORMAT_VERSION = 1
 _MAX_DATAGRAM = 1400

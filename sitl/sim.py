@@ -30,7 +30,7 @@ from gcs_planner.mavlink.link import Link
 from gcs_planner.mavlink.signing import SignatureVerifier, SigningKey, SigningPolicy
 from gcs_planner.model import VehicleState
 from gcs_planner.scenario import Scenario
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 
 from .autopilot import MODE_NAMES, MODES, Autopilot, Kinematics, demands_to_arrays
 from .clock import RealTimePacer, SimClock

@@ -31,7 +31,7 @@ import numpy as np
 from gcs_planner.model import Area, Building, Camera, Tracks
 from gcs_planner.planning.camera import LosFn
 from gcs_planner.planning.city import FreeGround, uniform_points
-from gcs_planner.sitl_settings import TargetSettings
+from sitl.settings import TargetSettings
 
 _WANDER, _FLEE, _HOLD = 0, 1, 2
 _CANDIDATES = 12

@@ -18,11 +18,11 @@ import sys
 import atheris
 
 with atheris.instrument_imports():
-    from gcs_planner.config import load_scenario
+    from gcs_planner.config.loader import load_scenario
     from gcs_planner.mavlink.link import MemoryLink
     from gcs_planner.mavlink.link import mavlink2 as m
     from gcs_planner.mavlink.signing import SigningKey, SigningPolicy
-    from gcs_planner.sitl_settings import SitlSettings
+    from sitl.settings import SitlSettings
     from sitl.sim import Simulation
 
 _RESYNC = bytes(280)

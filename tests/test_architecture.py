@@ -9,12 +9,14 @@ the interpreter, not from the next reader).  Relative imports are resolved;
 ours, else of ``pkg``.
 
 The module graph: one node per module (a package's ``__init__`` is the
-package).  The package graph: one node per package, holding its modules,
-except the modules at the top of ``gcs_planner/``, which are each their own
-node (the flat top level: the core, the application and the public API still
-sit side by side there; once they live in packages of their own, those
-packages are the nodes).  The packages are found on disk, so the test follows
-any re-arrangement.
+package).  The package graph: one node per package, holding its modules:
+``gcs_planner`` (its top level: the core that every package may use: model,
+geo, errors, settings, scenario, MAVLink numbers, text), ``gcs_planner.planning``,
+``.mavlink``, ``.tracks``, ``.config``, ``.exports``, ``.app``, ``.sim``,
+``.tools``; except the modules of ``sitl/``, which are each their own node: the
+SITL's settings are a leaf that the planner's config reads, while the SITL's
+command line reads the config, so ``sitl`` as one node would join the two.  The
+packages are found on disk, so the test follows any re-arrangement.
 """
 
 from __future__ import annotations
@@ -29,9 +31,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("gcs_planner", "sitl")
-FLAT = ("gcs_planner",)  # packages whose own modules are nodes of the package graph one by one
+FLAT = ("sitl",)  # packages whose own modules are nodes of the package graph one by one
 #: gcs_planner modules that may import the built-in SITL: the applications that run it (demo, Monte Carlo).
-SITL_USERS = ("gcs_planner.demo", "gcs_planner.sim")
+SITL_USERS = ("gcs_planner.app.demo", "gcs_planner.sim", "gcs_planner.config")
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,7 +188,7 @@ def test_the_walk_sees_the_package() -> None:
     edges = {(i.source, i.target) for i in IMPORTS}
     assert ("gcs_planner.planning.pipeline", "gcs_planner.model") in edges
     assert ("sitl.sim", "gcs_planner.mavlink.link") in edges
-    assert ("gcs_planner.demo", "sitl.sim") in edges  # an import inside a function counts
+    assert ("gcs_planner.app.demo", "sitl.sim") in edges  # an import inside a function counts
 
 
 def test_no_import_circle_between_modules() -> None:
@@ -225,8 +227,8 @@ def test_the_checker_finds_the_old_simulator_circle(tmp_path: Path) -> None:
     mod_cycles = cycles(module_graph(imps))
     assert ["gcs_planner.model", "gcs_planner.planning.loiter"] in mod_cycles
     assert ["gcs_planner.sim.montecarlo", "sitl.sim"] in mod_cycles  # "from pkg import module" is the module
-    assert ["gcs_planner.model", "gcs_planner.planning"] in cycles(package_graph(imps, mods))
-    assert ["gcs_planner.sim", "sitl"] in cycles(package_graph(imps, mods))
+    assert ["gcs_planner", "gcs_planner.planning"] in cycles(package_graph(imps, mods))  # the core's node
+    assert ["gcs_planner.sim", "sitl.sim"] in cycles(package_graph(imps, mods))
 
 
 def test_only_the_applications_that_run_it_import_the_sitl() -> None:
@@ -284,3 +286,34 @@ def test_the_stage_values_are_the_models(name: str) -> None:
     assert cls.__module__ == "gcs_planner.model"
     if name in where:
         assert getattr(importlib.import_module(f"gcs_planner.planning.{where[name]}"), name) is cls
+
+
+def test_every_name_of_the_public_api_imports_and_is_the_defining_modules() -> None:
+    """``from gcs_planner import NAME`` works for every name in ``__all__`` (lazily), and gives
+    the object its module defines; the package's own import loads neither pymavlink nor matplotlib."""
+    import importlib
+    import subprocess
+
+    import gcs_planner
+
+    assert {"build_plan", "load_config", "load_scenario", "Scenario", "Plan", "Tracks", "Link", "MemoryLink",
+            "PymavlinkLink", "GcsPlannerError", "__version__"} <= set(gcs_planner.__all__)
+    for name in gcs_planner.__all__:
+        value = getattr(gcs_planner, name)
+        if name != "__version__":
+            home = importlib.import_module(gcs_planner._WHERE[name])  # noqa: SLF001 - the table under test
+            assert value is getattr(home, name), name
+    with pytest.raises(AttributeError):
+        gcs_planner.no_such_name  # noqa: B018
+    out = subprocess.run([sys.executable, "-c", "import gcs_planner, sys; print(sorted(m for m in ('pymavlink', 'matplotlib') if m in sys.modules))"],
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_every_module_exports_what_its_all_lists(module: str) -> None:
+    import importlib
+
+    mod = importlib.import_module(module)
+    missing = [n for n in getattr(mod, "__all__", ()) if not hasattr(mod, n)]
+    assert not missing, f"{module}.__all__ names {missing}, which it does not define"

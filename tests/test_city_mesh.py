@@ -8,7 +8,7 @@ import shapely
 import trimesh
 from shapely.geometry import Polygon
 
-from gcs_planner.city_io import load_mesh_file
+from gcs_planner.config.city_io import load_mesh_file
 from gcs_planner.errors import InputError
 from gcs_planner.model import Area, Building
 from gcs_planner.planning.city import (

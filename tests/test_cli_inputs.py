@@ -16,8 +16,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.cli import _build_parser, main
-from gcs_planner.config import load_config
+from gcs_planner.app.cli import _build_parser, main
+from gcs_planner.config.loader import load_config
 from gcs_planner.errors import SitlError
 from sitl.cli import build_parser as sitl_parser
 from sitl.cli import main as sitl_main

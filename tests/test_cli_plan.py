@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.cli import main
+from gcs_planner.app.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"

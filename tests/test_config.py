@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs_planner.cli import main
-from gcs_planner.config import load_scenario
+from gcs_planner.app.cli import main
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -310,7 +310,7 @@ def test_console_script_reports_without_traceback(tmp_path: Path) -> None:
     doc["vehicles"][1]["speed_m_s"] = 45
     path = _write(tmp_path, doc)
     proc = subprocess.run(
-        [sys.executable, "-m", "gcs_planner.cli", "plan", str(path)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "gcs_planner.app.cli", "plan", str(path)], capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 2
     line = next(i for i, row in enumerate(path.read_text().splitlines(), 1) if "speed_m_s: 45" in row)

@@ -21,7 +21,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs_planner import cli
+from gcs_planner.app import cli
 
 BASE_TEXT = Path("configs/paper.yaml").read_text()
 BASE = yaml.safe_load(BASE_TEXT)

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs_planner.config import load_config
+from gcs_planner.config.loader import load_config
 from gcs_planner.errors import ConfigError
 from gcs_planner.geo import enu_to_geodetic
 

@@ -9,10 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_config
-from gcs_planner.daemon import warning_key
+from gcs_planner.config.loader import load_config
+from gcs_planner.app.daemon import warning_key
 from gcs_planner.errors import InputError
-from gcs_planner.runtime import FeedClock, ScaledClock, build_daemon, make_clock
+from gcs_planner.app.runtime import FeedClock, ScaledClock, build_daemon, make_clock
 from gcs_planner.text import num, nums
 from gcs_planner.tracks.feed import TrackIngest, open_track_source
 from gcs_planner.tracks.table import TrackTable, TrackTableSettings

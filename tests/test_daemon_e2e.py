@@ -17,10 +17,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_config
+from gcs_planner.config.loader import load_config
 from gcs_planner.mavlink.link import MavMessage, PymavlinkLink
 from gcs_planner.planning.visibility import boresight_towards, camera_visible
-from gcs_planner.runtime import build_daemon
+from gcs_planner.app.runtime import build_daemon
 from gcs_planner.settings import LinkSettings
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -16,10 +16,10 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_config
+from gcs_planner.config.loader import load_config
 from gcs_planner.mavlink.link import PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as M
-from gcs_planner.runtime import build_daemon
+from gcs_planner.app.runtime import build_daemon
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

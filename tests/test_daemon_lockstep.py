@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from gcs_planner.config import load_config
-from gcs_planner.daemon import Daemon, DaemonOptions
-from gcs_planner.fleet import Fleet
+from gcs_planner.config.loader import load_config
+from gcs_planner.app.daemon import Daemon, DaemonOptions
+from gcs_planner.mavlink.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.mavlink.mission_job import MissionJob
@@ -277,7 +277,7 @@ def _run_plans(sim: Simulation, daemon: Daemon, plans: int, limit_s: float = 120
 def test_geofence_clipping_is_logged_once_while_it_persists_and_again_when_it_returns(caplog: pytest.LogCaptureFixture) -> None:
     import logging
 
-    from gcs_planner.daemon import warning_key
+    from gcs_planner.app.daemon import warning_key
     from gcs_planner.planning.geofence import Geofence
 
     scenario, sim, daemon, _, _ = _rig(regroup_period_s=10.0)
@@ -292,7 +292,7 @@ def test_geofence_clipping_is_logged_once_while_it_persists_and_again_when_it_re
             _run_plans(sim, daemon, before + 1)
             seen.append({warning_key(w) for w in daemon.plan.warnings})
 
-    caplog.set_level(logging.INFO, logger="gcs_planner.daemon")
+    caplog.set_level(logging.INFO, logger="gcs_planner.app.daemon")
     daemon.scenario = fenced
     plans(3)
     phase1 = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_warning"]

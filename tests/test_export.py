@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil, mavwp
 
-from gcs_planner import export
+from gcs_planner import exports as export
 from gcs_planner.model import (
     Airframe,
     Area,
@@ -128,7 +128,7 @@ def test_plot_writes_a_png(tmp_path: Path) -> None:
 
 
 def test_circle_ring_is_the_circle() -> None:
-    ring = export._circle_ring(CircleSpec(center_m=(10.0, -5.0), radius_m=300.0, altitude_m=100.0))
+    ring = export.circle_ring(CircleSpec(center_m=(10.0, -5.0), radius_m=300.0, altitude_m=100.0))
     assert np.allclose(np.hypot(ring[:, 0] - 10.0, ring[:, 1] + 5.0), 300.0)
     assert math.isclose(ring[0, 0], ring[-1, 0]) and math.isclose(ring[0, 1], ring[-1, 1])
 
@@ -140,7 +140,7 @@ import time  # noqa: E402
 import yaml  # noqa: E402
 from matplotlib.colors import to_rgba  # noqa: E402
 
-from gcs_planner.config import load_scenario  # noqa: E402
+from gcs_planner.config.loader import load_scenario  # noqa: E402
 from gcs_planner.geo import enu_to_geodetic  # noqa: E402
 from gcs_planner.planning.pipeline import build_plan  # noqa: E402
 
@@ -170,7 +170,7 @@ def test_plan_geojson_reads_back_as_the_city(tmp_path: Path, caplog: pytest.LogC
     doc = export.scene_geojson(s, plan.tracks, plan.grouping, plan.circles, plan.transitions)
     export.write_geojson(tmp_path / "scene.geojson", doc)
     cfg = _config(tmp_path, "back", city__random__count=0, city__geojson="scene.geojson")
-    with caplog.at_level("INFO", logger="gcs_planner.config"):
+    with caplog.at_level("INFO", logger="gcs_planner.config.loader"):
         back = load_scenario(cfg)
     assert len(back.buildings) == len(s.buildings) == 40
     for b0, b1 in zip(s.buildings, back.buildings, strict=True):
@@ -206,7 +206,7 @@ def test_city_geojson_keeps_a_courtyard_and_sorts_features(tmp_path: Path, caplo
     ]}
     (tmp_path / "city.geojson").write_text(json.dumps(fc))
     cfg = _config(tmp_path, "court", city__random__count=0, city__geojson="city.geojson")
-    with caplog.at_level("INFO", logger="gcs_planner.config"):
+    with caplog.at_level("INFO", logger="gcs_planner.config.loader"):
         s = load_scenario(cfg)
     from shapely.geometry import Point, Polygon
     from shapely.ops import unary_union

@@ -12,14 +12,14 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.errors import InputError, LinkError
-from gcs_planner.faultproxy import FaultProxy, Faults
+from gcs_planner.tools.faultproxy import FaultProxy, Faults
 from gcs_planner.mavlink.link import PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as m
 from gcs_planner.mavlink.mission_protocol import RetryPolicy, UploadMachine, run, same_mission
 from gcs_planner.planning.pipeline import build_plan
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl.sim import Simulation
 from sitl.testing import SimThread, upload_verified
 
@@ -145,7 +145,7 @@ def test_bad_settings_raise():
 def test_command_line_by_hand():
     target = _udp()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs_planner.faultproxy", "--listen", "127.0.0.1:0",
+        [sys.executable, "-m", "gcs_planner.tools.faultproxy", "--listen", "127.0.0.1:0",
          "--target", f"127.0.0.1:{target.getsockname()[1]}", "--loss", "0,0.5", "--delay-ms", "5", "--seed", "2"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -163,7 +163,7 @@ def test_command_line_by_hand():
         out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     assert "to_target: 1 in, 1 out" in out and "Traceback" not in err
-    bad = subprocess.run([sys.executable, "-m", "gcs_planner.faultproxy", "--listen", "127.0.0.1:0",
+    bad = subprocess.run([sys.executable, "-m", "gcs_planner.tools.faultproxy", "--listen", "127.0.0.1:0",
                           "--target", "127.0.0.1:9", "--loss", "2"], capture_output=True, text=True, timeout=30)
     assert bad.returncode == 2 and "probability" in bad.stderr and "Traceback" not in bad.stderr
     target.close()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from gcs_planner.fleet import Fleet
+from gcs_planner.mavlink.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
 
@@ -80,8 +80,8 @@ def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) ->
     import time
     from pathlib import Path
 
-    from gcs_planner.config import load_scenario
-    from gcs_planner.daemon import Daemon
+    from gcs_planner.config.loader import load_scenario
+    from gcs_planner.app.daemon import Daemon
     from gcs_planner.mavlink.link import PymavlinkLink
     from gcs_planner.tracks.feed import TrackIngest
     from gcs_planner.tracks.table import TrackTable
@@ -99,7 +99,7 @@ def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) ->
     daemon = Daemon(scenario, Fleet([quiet, heard]), None, TrackIngest(scenario.origin, TrackTable()),
                     clock=lambda: t[0], protocol_clock=lambda: t[0])
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
-    caplog.set_level(logging.WARNING, logger="gcs_planner.fleet")
+    caplog.set_level(logging.WARNING, logger="gcs_planner.mavlink.fleet")
 
     def notes() -> list[str]:
         return [r.getMessage() for r in caplog.records if "no MAVLink heard" in r.getMessage()]
@@ -163,7 +163,7 @@ def test_a_failing_link_is_reported_once_not_on_every_pass_and_its_recovery_note
     bad.failing = True
     fleet = Fleet([bad], download_on_discovery=False)
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
-    with caplog.at_level("INFO", logger="gcs_planner.fleet"):
+    with caplog.at_level("INFO", logger="gcs_planner.mavlink.fleet"):
         for step in range(200):
             fleet.poll(0.01 * step)
             fleet.tick(0.01 * step)

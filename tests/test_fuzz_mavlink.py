@@ -30,11 +30,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.mavlink.link import MemoryLink, PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as m
 from gcs_planner.mavlink.signing import SigningKey, SigningPolicy
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl.sim import Simulation
 
 SCENARIO = load_scenario("configs/paper.yaml")

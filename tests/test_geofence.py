@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.errors import InputError
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.model import Origin

@@ -11,7 +11,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.config import load_scenario, scenario_from_mapping
+from gcs_planner.config.loader import load_scenario, scenario_from_mapping
 from gcs_planner.errors import InputError
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM
 from gcs_planner.model import Airframe, Area, Building, Camera
@@ -255,7 +255,7 @@ def test_circles_moved_into_the_fence_get_the_slant_range_of_where_they_are() ->
 
 def test_plan_without_targets_has_no_slant_range() -> None:
     from gcs_planner.model import Tracks
-    from gcs_planner.plan_json import plan_to_json
+    from gcs_planner.exports.plan_json import plan_to_json
 
     s = load_scenario(PAPER)
     plan = build_plan(Tracks.empty(), s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
@@ -296,7 +296,7 @@ def test_loiter_changed_is_the_daemons_rule() -> None:
 
 
 def test_layout_config_keys_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from gcs_planner.cli import main
+    from gcs_planner.app.cli import main
 
     doc = yaml.safe_load(PAPER.read_text())
     doc["planner"]["loiter"] = {"layout": "ring", "shared_hysteresis": 2}

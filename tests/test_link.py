@@ -199,7 +199,7 @@ def test_the_track_feed_and_the_sitl_share_the_port_messages() -> None:
 
 
 def test_cli_names_the_option_and_exits_2_without_a_traceback(capsys: pytest.CaptureFixture[str]) -> None:
-    from gcs_planner.cli import main
+    from gcs_planner.app.cli import main
 
     for conn, why in [
         ("udp:127.0.0.1:70000", "--connect udp:127.0.0.1:70000: port 70000 is out of range 1-65535"),

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT
 from gcs_planner.mavlink.link import MemoryLink
@@ -25,7 +25,7 @@ from gcs_planner.mavlink.mission_protocol import RetryPolicy
 from gcs_planner.model import Origin
 from gcs_planner.planning.missions import MissionItem, build_mission, first_item_ahead, to_degE7
 from gcs_planner.planning.transition import CircleSpec, plan_transition
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl.sim import Simulation
 from sitl.testing import LockstepGcs, loiter_mission
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.model import Building
 from gcs_planner.planning.city import buildings_containing
 from gcs_planner.sim.cli import add_montecarlo_parser, run_montecarlo

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_planner.config import load_config
+from gcs_planner.config.loader import load_config
 from gcs_planner.model import Camera
 from gcs_planner.planning.visibility import boresight_max_coverage, in_camera_cone
 from sitl.sim import Simulation

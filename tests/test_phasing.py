@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.errors import InputError
 from gcs_planner.planning.phasing import phase_errors, spacing_speeds
 from gcs_planner.sim.montecarlo import run_map

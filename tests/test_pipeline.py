@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs_planner.cli import main
-from gcs_planner.config import load_scenario, scenario_from_mapping
+from gcs_planner.app.cli import main
+from gcs_planner.config.loader import load_scenario, scenario_from_mapping
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.loiter import circle_visibility
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
-from gcs_planner.plan_json import plan_to_json
+from gcs_planner.exports.plan_json import plan_to_json
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"

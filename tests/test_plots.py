@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.colors import to_rgba
 from matplotlib.patches import Circle
 
-from gcs_planner import demo
+from gcs_planner.app import demo
 from gcs_planner.model import Area
 from gcs_planner.planning.transition import CircleSpec
 from gcs_planner.sim.plots import snapshot_figure

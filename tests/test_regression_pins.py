@@ -27,7 +27,7 @@ MC_KEYS = ("mean", "std", "lower_3sigma", "per_map_mean", "built_fraction", "tar
 
 
 def _plan_document() -> dict:
-    from gcs_planner.cli import main
+    from gcs_planner.app.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs_planner.config import config_from_mapping, load_config, load_scenario
+from gcs_planner.config.loader import config_from_mapping, load_config, load_scenario
 from gcs_planner.errors import ConfigError, GcsPlannerError, SigningKeyError
 from gcs_planner.mavlink.signing import SigningKey, SigningPolicy, load_key, parse_key
 from gcs_planner.settings import LinkSettings, SigningKeySpec
@@ -146,7 +146,7 @@ def test_a_bad_key_on_the_gcs_sitl_command_line_is_not_echoed(capsys) -> None:
 
 
 def test_the_plan_json_holds_no_key(key_config: Path, tmp_path: Path) -> None:
-    from gcs_planner.cli import main
+    from gcs_planner.app.cli import main
 
     out = tmp_path / "plan.json"
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -157,7 +157,7 @@ def test_the_plan_json_holds_no_key(key_config: Path, tmp_path: Path) -> None:
 @pytest.mark.integration
 def test_a_signed_ground_station_logs_no_key_at_any_level(key_config: Path, tmp_path: Path, caplog) -> None:
     """build_daemon with the config's key, against the signed SITL over loopback UDP, every logger at DEBUG."""
-    from gcs_planner.runtime import build_daemon
+    from gcs_planner.app.runtime import build_daemon
     from sitl.endpoints import open_endpoints
     from sitl.gmti import open_feed
     from sitl.sim import Simulation, run

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.errors import SigningKeyError
 from gcs_planner.mavlink.link import MemoryLink, PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as m
@@ -21,7 +21,7 @@ from gcs_planner.mavlink.signing import (
     parse_key,
     signing_timestamp,
 )
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl import cli as sitl_cli
 from sitl.sim import Simulation
 from sitl.testing import LockstepGcs, SimThread, loiter_mission, upload_verified

@@ -14,10 +14,10 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.mavlink.link import MemoryLink, PymavlinkLink
 from gcs_planner.mavlink.link import mavlink2 as m
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl.sim import Simulation, run
 from sitl.testing import LockstepGcs, loiter_mission
 

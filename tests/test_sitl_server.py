@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as m
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 from sitl.sim import Simulation
 from sitl.testing import LockstepGcs, loiter_mission
 

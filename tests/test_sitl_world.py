@@ -8,10 +8,10 @@ import socket
 import numpy as np
 import pytest
 
-from gcs_planner.config import load_scenario
+from gcs_planner.config.loader import load_scenario
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.planning.city import buildings_containing
-from gcs_planner.sitl_settings import GmtiSettings, SitlSettings, SitlModel, TargetSettings, settings_from_model
+from sitl.settings import GmtiSettings, SitlSettings, SitlModel, TargetSettings, settings_from_model
 from sitl.fastgeo import EnuToGeodetic
 from sitl.gmti import GmtiSensor, encode_records, open_feed
 from sitl.sim import Simulation

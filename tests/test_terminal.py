@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from rich.console import Console
 
-from gcs_planner.daemon import VehicleStatus
+from gcs_planner.app.daemon import VehicleStatus
 from gcs_planner.planning.layout import NO_TARGETS_GROUP, SHARED_GROUP
-from gcs_planner.terminal import status_table
+from gcs_planner.app.terminal import status_table
 
 
 def _row(sysid: int, group: int | None, pos: tuple[float, float, float], dist: float | None) -> VehicleStatus:

@@ -60,7 +60,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from ..errors import LinkError  # noqa: E402
-from ..hostport import parse_host_port  # noqa: E402
+from .hostport import parse_host_port  # noqa: E402
 from .signing import LinkSigning, SignatureVerifier, SigningPolicy  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.cli_args import OneLineParser, bounded_float, bounded_int, positive_float, seed
-from gcs_planner.config import load_config
+from gcs_planner.config.loader import load_config
 from gcs_planner.errors import ConfigError, GcsPlannerError
-from gcs_planner.runtime_config import RuntimeConfig
+from gcs_planner.config.runtime_config import RuntimeConfig
 from gcs_planner.scenario import Scenario
 
 from .export import map_paths, summary_document, write_map, write_summary

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from gcs_planner.settings import DaemonSettings
-from gcs_planner.sitl_settings import SitlSettings
+from sitl.settings import SitlSettings
 
 Guidance = Literal["mission", "tree"]
 EvasionTrigger = Literal["nadir", "camera"]

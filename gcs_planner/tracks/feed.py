@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import LinkError
 from ..geo import geodetic_to_enu
-from ..hostport import parse_host_port
+from ..mavlink.hostport import parse_host_port
 from ..model import Origin
 from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, parse_line, split_lines
 from .table import TrackReport, TrackTable

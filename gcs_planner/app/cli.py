@@ -25,21 +25,23 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from . import __version__
-from .cli_args import OneLineParser, bounded_int, positive_float, seed
-from .config import load_config, load_scenario
-from .errors import GcsPlannerError
-from .export import plot_scene, scene_geojson, write_geojson, write_qgc_plans, write_wpl_files
-from .model import Plan
-from .scenario import Scenario
-from .plan_json import plan_to_json
-from .planning.layout import SHARED_GROUP
-from .planning.pipeline import build_plan
+from .. import __version__
+from ..cli_args import OneLineParser, bounded_int, positive_float, seed
+from ..config.loader import load_config, load_scenario
+from ..errors import GcsPlannerError
+from ..exports.geojson import scene_geojson, write_geojson
+from ..exports.missions import write_qgc_plans, write_wpl_files
+from ..exports.plots import plot_scene
+from ..model import Plan
+from ..scenario import Scenario
+from ..exports.plan_json import plan_to_json
+from ..planning.layout import SHARED_GROUP
+from ..planning.pipeline import build_plan
 from .runtime import build_daemon, make_clock
 from .terminal import make_console, setup_logging, status_table
-from .text import group_label, num, nums
+from ..text import group_label, num, nums
 
-_DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
+_DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -201,7 +203,7 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("-v", "--verbose", action="count", default=0)
     demo.set_defaults(func=_cmd_demo)
 
-    from .sim.cli import add_montecarlo_parser, run_montecarlo  # noqa: PLC0415  (keeps the CLI's import light)
+    from ..sim.cli import add_montecarlo_parser, run_montecarlo  # noqa: PLC0415  (keeps the CLI's import light)
 
     mc = add_montecarlo_parser(sub)
     mc.set_defaults(func=run_montecarlo)
@@ -274,7 +276,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     stop, restore = _stop_flag()
     end = time.monotonic() + args.duration if args.duration else math.inf
-    log = logging.getLogger("gcs_planner.daemon")
+    log = logging.getLogger("gcs_planner.app.daemon")
     log.info("ground station up: %d link(s), %s, clock: %s", len(daemon.fleet.links),
              f"tracks from {args.tracks}" if args.tracks else "no track feed (--tracks): planning for no targets",
              {"wall": "wall time", "feed": "the track feed's times"}[clock_kind] + (f" x{speedup:g}" if speedup != 1 else ""))
@@ -327,7 +329,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     live = sys.stdout.isatty() and not args.json_log
     console = make_console()
     setup_logging(json_lines=args.json_log, console=console if live else None, verbose=args.verbose)
-    log = logging.getLogger("gcs_planner.demo")
+    log = logging.getLogger("gcs_planner.app.demo")
     stop, restore = _stop_flag()
     view: Live | None = None
     next_minute = [60.0]

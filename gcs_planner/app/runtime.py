@@ -22,20 +22,20 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .daemon import Daemon, DaemonOptions
-from .errors import GcsPlannerError, InputError, LinkError
-from .fleet import Fleet
-from .mavlink.link import Link, PymavlinkLink
-from .mavlink.mission_protocol import RetryPolicy
-from .mavlink.signing import SignatureVerifier, SigningPolicy, load_key
-from .mavlink.tlog import TlogWriter
-from .model import Plan
-from .runtime_config import RuntimeConfig
-from .scenario import Scenario
-from .plan_json import plan_to_json
-from .tracks.feed import TrackIngest, open_track_source
-from .tracks.table import TrackTable, TrackTableSettings
+from ..errors import GcsPlannerError, InputError, LinkError
+from ..mavlink.fleet import Fleet
+from ..mavlink.link import Link, PymavlinkLink
+from ..mavlink.mission_protocol import RetryPolicy
+from ..mavlink.signing import SignatureVerifier, SigningPolicy, load_key
+from ..mavlink.tlog import TlogWriter
+from ..model import Plan
+from ..config.runtime_config import RuntimeConfig
+from ..scenario import Scenario
+from ..exports.plan_json import plan_to_json
+from ..tracks.feed import TrackIngest, open_track_source
+from ..tracks.table import TrackTable, TrackTableSettings
 
-_log = logging.getLogger("gcs_planner.daemon")
+_log = logging.getLogger("gcs_planner.app.daemon")
 
 
 class ScaledClock:

@@ -15,9 +15,9 @@ __all__ = ["Config", "RuntimeConfig"]
 
 from dataclasses import dataclass, field
 
-from .scenario import Scenario
-from .settings import DaemonSettings, LinkSettings, TrackSettings
-from .sitl_settings import SitlSettings
+from ..scenario import Scenario
+from ..settings import DaemonSettings, LinkSettings, TrackSettings
+from sitl.settings import SitlSettings
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

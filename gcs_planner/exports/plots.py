@@ -1,47 +1,17 @@
-"""Exports of a plan for other tools: QGroundControl ``.plan``, ``QGC WPL 110``,
-GeoJSON and a PNG of the scene.
+"""The scene as a picture: ``gcs-planner plan --plot``, like the paper's Figures 2, 3 and 5.
 
-An edge module: it writes files and draws with matplotlib (the Agg canvas,
-no global backend switch).  Inputs are plain: the :class:`~gcs_planner.scenario.Scenario`,
-the grouped :class:`~gcs_planner.model.Tracks` and :class:`~gcs_planner.model.Grouping`,
-one circle per group (anything with ``center_m``, ``radius_m``, ``altitude_m``,
-``direction``), the :class:`~gcs_planner.planning.transition.Transition` list
-and each vehicle's mission items.
-
-File formats:
-
-* ``.plan``: QGroundControl's JSON plan (``fileType: "Plan"``, mission
-  ``version 2``), one per vehicle.  Items are ``SimpleItem`` with
-  ``params = [p1, p2, p3, p4, lat_deg, lon_deg, alt_m]`` and the float frames
-  (``MAV_FRAME_GLOBAL_RELATIVE_ALT`` for the ``_INT`` one, by
-  :data:`~gcs_planner.mav_enums.FLOAT_FRAME_OF`); an ArduPilot home
-  item becomes ``plannedHomePosition`` instead of an item.
-* ``.waypoints``: ``QGC WPL 110``, tab-separated ``seq current frame command
-  p1 p2 p3 p4 lat lon alt autocontinue``, what MAVProxy's ``wp load`` and
-  Mission Planner read; items as built (ArduPilot's item 0 is home).
-* GeoJSON: a FeatureCollection in WGS84 ``[lon, lat]``; every feature has a
-  ``kind`` property: ``building``, ``target``, ``centroid``, ``circle``
-  (polygon), ``circle_center``, ``transition`` (line string).  Buildings carry
-  ``height`` and ``height_m`` (the same metres), so the file reads back as the
-  config's ``city.geojson``, which skips every feature whose kind is not
-  ``building``.
+An edge module: it draws with matplotlib (the Agg canvas, no global backend
+switch).  Inputs are plain: the :class:`~gcs_planner.scenario.Scenario`, the
+grouped :class:`~gcs_planner.model.Tracks` and :class:`~gcs_planner.model.Grouping`,
+the circles (anything with ``center_m``, ``radius_m``, ``altitude_m``,
+``direction``) and the :class:`~gcs_planner.model.Transition` list.
 """
 
 from __future__ import annotations
 
-__all__ = [
-    "plot_scene",
-    "qgc_plan_document",
-    "scene_figure",
-    "scene_geojson",
-    "wpl_text",
-    "write_geojson",
-    "write_qgc_plans",
-    "write_wpl_files",
-]
+__all__ = ["plot_scene", "scene_figure"]
 
-import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,234 +22,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from .geo import enu_to_geodetic
-from .mav_enums import (
-    MAV_AUTOPILOT_ARDUPILOTMEGA,
-    MAV_AUTOPILOT_PX4,
-    FLOAT_FRAME_OF,
-    MAV_FRAME_GLOBAL,
-    MAV_TYPE_FIXED_WING,
-)
-from .model import Grouping, Origin, Tracks
-from .scenario import Scenario
-from .planning.missions import Flavour, MissionItem
-from .planning.transition import CircleLike, Transition
+from ..model import Grouping, Tracks
+from ..scenario import Scenario
+from ..planning.transition import CircleLike, Transition
+from .geojson import circle_groups, circle_ring
 
-_CIRCLE_VERTICES = 72
-
-
-def _float_frame(frame: int) -> int:
-    return FLOAT_FRAME_OF.get(frame, frame)
-
-
-def _has_home(items: Sequence[MissionItem], flavour: Flavour) -> bool:
-    return flavour == "ardupilot" and len(items) > 0 and items[0].seq == 0 and items[0].frame == MAV_FRAME_GLOBAL
-
-
-# --------------------------------------------------------------------------- QGC .plan
-
-
-def qgc_plan_document(
-    items: Sequence[MissionItem], flavour: Flavour, origin: Origin, *, cruise_speed_m_s: float = 25.0
-) -> dict[str, Any]:
-    """A QGroundControl ``.plan`` document for one vehicle's mission.
-
-    Parameters
-    ----------
-    items : sequence of MissionItem
-    flavour : "ardupilot" or "px4"
-        Sets ``firmwareType``; an ArduPilot home item becomes ``plannedHomePosition``.
-    origin : Origin
-        Home when the items have none.
-    cruise_speed_m_s : float
-
-    Returns
-    -------
-    dict, JSON-ready
-    """
-    home = [origin.lat_deg, origin.lon_deg, origin.alt_m]
-    body = list(items)
-    if _has_home(body, flavour):
-        home = [body[0].lat_deg, body[0].lon_deg, body[0].z]
-        body = body[1:]
-    out_items = []
-    for n, it in enumerate(body, start=1):
-        out_items.append(
-            {
-                "type": "SimpleItem",
-                "command": it.command,
-                "frame": _float_frame(it.frame),
-                "params": [it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z],
-                "autoContinue": bool(it.autocontinue),
-                "doJumpId": n,
-                "Altitude": it.z,
-                "AltitudeMode": 1,
-                "AMSLAltAboveTerrain": None,
-            }
-        )
-    return {
-        "fileType": "Plan",
-        "version": 1,
-        "groundStation": "gcs-planner",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
-        "rallyPoints": {"points": [], "version": 2},
-        "mission": {
-            "version": 2,
-            "firmwareType": MAV_AUTOPILOT_ARDUPILOTMEGA if flavour == "ardupilot" else MAV_AUTOPILOT_PX4,
-            "vehicleType": MAV_TYPE_FIXED_WING,
-            "cruiseSpeed": float(cruise_speed_m_s),
-            "hoverSpeed": 5.0,
-            "plannedHomePosition": home,
-            "items": out_items,
-        },
-    }
-
-
-def write_qgc_plans(
-    directory: str | Path,
-    missions: Mapping[int, Sequence[MissionItem]],
-    flavour: Flavour,
-    origin: Origin,
-    *,
-    cruise_speed_m_s: float = 25.0,
-    stem: str = "vehicle",
-) -> list[Path]:
-    """Write ``DIR/{stem}{id}.plan`` for every vehicle; returns the paths."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for vid, items in sorted(missions.items()):
-        p = d / f"{stem}{vid}.plan"
-        doc = qgc_plan_document(items, flavour, origin, cruise_speed_m_s=cruise_speed_m_s)
-        p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-        paths.append(p)
-    return paths
-
-
-# --------------------------------------------------------------------------- WPL
-
-
-def wpl_text(items: Sequence[MissionItem]) -> str:
-    """The ``QGC WPL 110`` text of one mission (float frames, degrees to 7 decimals)."""
-    lines = ["QGC WPL 110"]
-    for it in items:
-        lines.append(
-            "\t".join(
-                [
-                    str(it.seq),
-                    str(it.current),
-                    str(_float_frame(it.frame)),
-                    str(it.command),
-                    *(f"{v:.8g}" for v in (it.param1, it.param2, it.param3, it.param4)),
-                    f"{it.lat_deg:.7f}",
-                    f"{it.lon_deg:.7f}",
-                    f"{it.z:.3f}",
-                    str(it.autocontinue),
-                ]
-            )
-        )
-    return "\n".join(lines) + "\n"
-
-
-def write_wpl_files(
-    directory: str | Path, missions: Mapping[int, Sequence[MissionItem]], *, stem: str = "vehicle"
-) -> list[Path]:
-    """Write ``DIR/{stem}{id}.waypoints`` (QGC WPL 110) for every vehicle; returns the paths."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for vid, items in sorted(missions.items()):
-        p = d / f"{stem}{vid}.waypoints"
-        p.write_text(wpl_text(items), encoding="utf-8")
-        paths.append(p)
-    return paths
-
-
-# --------------------------------------------------------------------------- GeoJSON
-
-
-def _lonlat(origin: Origin, xy_m: np.ndarray) -> list[list[float]]:
-    xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
-    lat, lon, _ = enu_to_geodetic(
-        xy[:, 0], xy[:, 1], np.zeros(len(xy)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m
-    )
-    return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat, strict=True)]
-
-
-def _circle_ring(circle: CircleLike) -> np.ndarray:
-    a = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_VERTICES + 1)
-    c = np.asarray(circle.center_m, dtype=float).reshape(2)
-    return c + float(circle.radius_m) * np.column_stack([np.cos(a), np.sin(a)])
-
-
-def _feature(kind: str, geometry: dict[str, Any], **props: Any) -> dict[str, Any]:
-    return {"type": "Feature", "geometry": geometry, "properties": {"kind": kind, **props}}
-
-
-def scene_geojson(
-    scenario: Scenario,
-    tracks: Tracks,
-    grouping: Grouping,
-    circles: Sequence[CircleLike] = (),
-    transitions: Sequence[Transition] = (),
-) -> dict[str, Any]:
-    """The scene as a GeoJSON FeatureCollection (``[lon, lat]`` through the origin).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Origin and buildings.
-    tracks : Tracks
-        The grouped tracks (rows as in ``grouping``).
-    grouping : Grouping
-    circles : sequence of CircleLike
-        One per group of ``grouping.groups``, same order (may be empty).
-    transitions : sequence of Transition
-
-    Returns
-    -------
-    dict
-    """
-    o = scenario.origin
-    feats: list[dict[str, Any]] = []
-    for b in scenario.buildings:
-        ring = _lonlat(o, np.vstack([b.footprint_m, b.footprint_m[:1]]))
-        h = float(b.height_m)
-        feats.append(_feature("building", {"type": "Polygon", "coordinates": [ring]}, height=h, height_m=h, name=b.name))
-    labels = grouping.labels(len(tracks))
-    pts = _lonlat(o, tracks.positions_m) if len(tracks) else []
-    for tid, grp, p in zip(tracks.ids.tolist(), labels.tolist(), pts, strict=True):
-        feats.append(_feature("target", {"type": "Point", "coordinates": p}, target_id=tid, group=grp))
-    for g in grouping.groups:
-        feats.append(
-            _feature("centroid", {"type": "Point", "coordinates": _lonlat(o, g.centroid_m)[0]}, group=g.id, size=len(g.target_ids))
-        )
-    for gid, c in _circle_groups(grouping, circles):
-        props = dict(group=gid, radius_m=float(c.radius_m), altitude_m=float(c.altitude_m), direction=c.direction)
-        feats.append(_feature("circle", {"type": "Polygon", "coordinates": [_lonlat(o, _circle_ring(c))]}, **props))
-        feats.append(_feature("circle_center", {"type": "Point", "coordinates": _lonlat(o, c.center_m)[0]}, **props))
-    for t in transitions:
-        line = _lonlat(o, t.states[:, 1:3])
-        if len(line) == 1:
-            line = line * 2
-        feats.append(
-            _feature(
-                "transition", {"type": "LineString", "coordinates": line},
-                vehicle=t.vehicle_id, method=t.method, join_time_s=t.join_time_s, converged=t.converged,
-            )
-        )
-    return {"type": "FeatureCollection", "features": feats}
-
-
-def write_geojson(path: str | Path, document: dict[str, Any]) -> Path:
-    """Write a GeoJSON document (from :func:`scene_geojson`)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(document) + "\n", encoding="utf-8")
-    return p
-
-
-# --------------------------------------------------------------------------- plot
 
 # tab10 without its grey (grey is for targets in no group), then tab20b's dark shades
 _PALETTE: tuple[tuple[float, ...], ...] = tuple(
@@ -289,19 +36,6 @@ _UNGROUPED = (0.55, 0.55, 0.55, 1.0)
 _FLEET_CIRCLE = (0.0, 0.0, 0.0, 1.0)  # the shared circle and the no-targets circle: no group's colour
 _MAX_GROUP_ENTRIES = 12
 _BUILDING_CMAP = ListedColormap(colormaps["Greys"](np.linspace(0.2, 0.85, 256)), name="buildings")
-
-
-def _circle_groups(grouping: Grouping, circles: Sequence[CircleLike]) -> list[tuple[int, CircleLike]]:
-    """Each circle with its group id: the circle's own ``group`` when it has one
-    (a LoiterCircle; ``-2`` the shared circle, ``-1`` the circle of a plan without
-    targets), else the group in the same position of ``grouping.groups``."""
-    out = []
-    for n, c in enumerate(circles):
-        gid = getattr(c, "group", None)
-        if gid is None:
-            gid = grouping.groups[n].id if n < len(grouping.groups) else -1
-        out.append((int(gid), c))
-    return out
 
 
 def _circle_of_transition(t: Transition, circles: Sequence[tuple[int, CircleLike]]) -> int | None:
@@ -320,7 +54,7 @@ def _circle_label(gid: int, c: CircleLike) -> str:
 
 def _draw_circle(ax: Any, c: CircleLike, color: Any, *, lw: float) -> None:
     """The circle with four arrowheads in its direction of flight."""
-    ring = _circle_ring(c)
+    ring = circle_ring(c)
     ax.plot(ring[:, 0], ring[:, 1], color=color, linewidth=lw, zorder=4)
     cx, cy = np.asarray(c.center_m, dtype=float).reshape(2)
     r = float(c.radius_m)
@@ -434,7 +168,7 @@ def scene_figure(
     for g in grouping.groups:
         ax.plot(*g.centroid_m, marker="x", color="k", markersize=10, mew=2, zorder=5)
 
-    circles_g = _circle_groups(grouping, circles)
+    circles_g = circle_groups(grouping, circles)
     own_circle = {}
     for gid, c in circles_g:
         color = color_of_group.get(gid, _FLEET_CIRCLE)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def load_mesh_file(path: str | Path) -> trimesh.Trimesh:

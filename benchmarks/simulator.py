@@ -1,6 +1,6 @@
 """Benchmark of the built-in SITL: simulated seconds per wall second in lock-step.
 
-    python benchmarks/sitl.py [--vehicles 3 10] [--seconds 60] [--rate 10] [--world]
+    python benchmarks/simulator.py [--vehicles 3 10] [--seconds 60] [--rate 10] [--world]
 
 Each vehicle runs at 50 Hz with its telemetry streams raised to ``--rate`` Hz
 (REQUEST_DATA_STREAM ALL, as a ground station asks) and sent over a real UDP
@@ -12,20 +12,16 @@ vehicles and >= 20x for 10 (one core).  Prints one line per case; the best of
 from __future__ import annotations
 
 import argparse
-import os
 import socket
-import sys
 import time
 
 # this file is named like the package it measures: keep its folder off the path
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
-from gcs_planner.config import load_scenario  # noqa: E402
-from gcs_planner.mavlink.link import PymavlinkLink  # noqa: E402
-from gcs_planner.mavlink.link import mavlink2 as m  # noqa: E402
-from gcs_planner.sitl_settings import SitlSettings  # noqa: E402
-from sitl.sim import Simulation  # noqa: E402
+from gcs_planner.config.loader import load_scenario
+from gcs_planner.mavlink.link import PymavlinkLink
+from gcs_planner.mavlink.link import mavlink2 as m
+from sitl.settings import SitlSettings
+from sitl.sim import Simulation
 
 
 def measure(vehicles: int, seconds: float, rate_hz: float, world: bool) -> tuple[float, int]:

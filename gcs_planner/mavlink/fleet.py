@@ -27,10 +27,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from .mavlink.link import Link, MavMessage, mavlink2
-from .mavlink.mission_protocol import DownloadMachine, RetryPolicy, RttEstimator, WireItem
-from .mavlink.tlog import TlogWriter
-from .mavlink.vehicle import CommandMachine, VehicleState
+from .link import Link, MavMessage, mavlink2
+from .mission_protocol import DownloadMachine, RetryPolicy, RttEstimator, WireItem
+from .tlog import TlogWriter
+from .vehicle import CommandMachine, VehicleState
 
 M = mavlink2
 _log = logging.getLogger(__name__)

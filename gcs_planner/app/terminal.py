@@ -25,7 +25,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .daemon import VehicleStatus
-from .text import group_label, num, nums
+from ..text import group_label, num, nums
 
 
 _PIPE_WIDTH = 120  # columns of tables written to a file or a pipe (rich would wrap them at 80)

@@ -12,7 +12,7 @@ __all__ = ["PORT_MAX", "parse_host_port"]
 
 import re
 
-from .errors import LinkError
+from ..errors import LinkError
 
 PORT_MAX = 65535
 _INTEGER = re.compile(r"[+-]?[0-9]+")

@@ -32,17 +32,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .daemon import VehicleStatus
-from .runtime_config import RuntimeConfig
-from .scenario import Scenario
-from .planning.camera import judge_visible, point_cameras
+from ..config.runtime_config import RuntimeConfig
+from ..scenario import Scenario
+from ..planning.camera import judge_visible, point_cameras
 from .runtime import build_daemon
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .planning.line_of_sight import LineOfSight
+    from ..planning.line_of_sight import LineOfSight
 
-_log = logging.getLogger("gcs_planner.demo")
+_log = logging.getLogger("gcs_planner.app.demo")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from .geo import wrap_pi
-from .model import Plan
-from .scenario import Scenario
+from ..geo import wrap_pi
+from ..model import Plan
+from ..scenario import Scenario
 
 PLAN_FORMAT_VERSION = 1
 

@@ -19,7 +19,7 @@ From tests, as a thread with a clean stop::
 
 By hand::
 
-    python -m gcs_planner.faultproxy --listen 127.0.0.1:14551 --target 127.0.0.1:14550 \\
+    python -m gcs_planner.tools.faultproxy --listen 127.0.0.1:14551 --target 127.0.0.1:14550 \\
         --loss 0.3 [--duplicate 0.05] [--delay-ms 20] [--jitter-ms 10] [--reorder 0.05] [--seed 1]
 
 Every rate option takes one value for both ways or ``TO_TARGET,TO_CLIENT``.
@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, LinkError
+from ..errors import InputError, LinkError
 
 _log = logging.getLogger(__name__)
 
@@ -334,7 +334,7 @@ def _pair(text: str) -> tuple[float, float]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m gcs_planner.faultproxy",
+        prog="python -m gcs_planner.tools.faultproxy",
         description="UDP proxy that drops, duplicates, delays and reorders datagrams each way (seeded).",
     )
     p.add_argument("--listen", type=_hostport, required=True, metavar="HOST:PORT", help="where the client sends (port 0: any)")

@@ -50,11 +50,11 @@ from pydantic import (
 )
 from typing_extensions import TypedDict, is_typeddict  # pydantic needs typing_extensions' TypedDict before Python 3.12
 
-from .errors import ConfigError, ConfigProblem, GcsPlannerError, InputError
-from .mavlink.signing import load_key
-from .geo import geodetic_to_enu, heading_deg_to_course_rad
-from .model import Airframe, Area, Building, Camera, Geofence, Origin, Tracks, VehicleState
-from .settings import (
+from ..errors import ConfigError, ConfigProblem, GcsPlannerError, InputError
+from ..mavlink.signing import load_key
+from ..geo import geodetic_to_enu, heading_deg_to_course_rad
+from ..model import Airframe, Area, Building, Camera, Geofence, Origin, Tracks, VehicleState
+from ..settings import (
     AssignmentSettings,
     DaemonSettings,
     FenceSettings,
@@ -69,13 +69,13 @@ from .settings import (
     TransitionSettings,
 )
 from .city_io import load_mesh_file
-from .sitl_settings import SitlModel, SitlSettings, settings_from_model
-from .planning.geofence import fence_shape
+from sitl.settings import SitlModel, SitlSettings, settings_from_model
+from ..planning.geofence import fence_shape
 from .runtime_config import Config, RuntimeConfig
-from .scenario import Scenario
-from .planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
+from ..scenario import Scenario
+from ..planning.city import buildings_containing, footprint_problem, mesh_problems, random_buildings, sample_free_ground
 
-_log = logging.getLogger("gcs_planner.config")
+_log = logging.getLogger("gcs_planner.config.loader")
 
 # --------------------------------------------------------------------------- schema
 #

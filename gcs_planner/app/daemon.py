@@ -41,23 +41,23 @@ from typing import Any
 
 import numpy as np
 
-from .fleet import Fleet, FleetEvent, VehicleRecord
-from .geo import enu_to_geodetic, geodetic_to_enu
-from .mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-from .mavlink.mission_job import MissionJob
-from .mavlink.mission_protocol import DownloadMachine, RetryPolicy
-from .mavlink.vehicle import CommandMachine
-from .model import Plan, VehicleState
-from .scenario import Scenario
-from .planning.geofence import check_mission
-from .planning.missions import MissionItem, first_item_ahead, loiter_changed, loiter_key
-from .planning.phasing import SPEED_STEP_M_S, plan_speeds
-from .planning.pipeline import PlanningContext, build_plan
-from .text import group_label, num
-from .tracks.feed import TrackIngest, TrackSource
-from .tracks.table import TrackTable
+from ..mavlink.fleet import Fleet, FleetEvent, VehicleRecord
+from ..geo import enu_to_geodetic, geodetic_to_enu
+from ..mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from ..mavlink.mission_job import MissionJob
+from ..mavlink.mission_protocol import DownloadMachine, RetryPolicy
+from ..mavlink.vehicle import CommandMachine
+from ..model import Plan, VehicleState
+from ..scenario import Scenario
+from ..planning.geofence import check_mission
+from ..planning.missions import MissionItem, first_item_ahead, loiter_changed, loiter_key
+from ..planning.phasing import SPEED_STEP_M_S, plan_speeds
+from ..planning.pipeline import PlanningContext, build_plan
+from ..text import group_label, num
+from ..tracks.feed import TrackIngest, TrackSource
+from ..tracks.table import TrackTable
 
-_log = logging.getLogger("gcs_planner.daemon")
+_log = logging.getLogger("gcs_planner.app.daemon")
 
 _PHASE_PERIOD_S = 1.0  # phase keeping runs once a second (daemon clock)
 
