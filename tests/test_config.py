@@ -192,6 +192,13 @@ def test_negative_seeds_are_refused(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert f"{'.'.join(section)}.{key}: -1 must be at least 0" in err
 
 
+def test_an_absurd_target_margin_is_refused_not_a_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["targets_random"]["margin_m"] = 1e308  # overflowed numpy's uniform draw before
+    err = _fails(_write(tmp_path, doc), capsys)
+    assert "targets_random.margin_m: 1e+308 must be at most 100000.0" in err
+
+
 def test_require_vehicles(tmp_path: Path) -> None:
     doc = _base()
     doc["vehicles"] = []

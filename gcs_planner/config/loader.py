@@ -237,7 +237,7 @@ class RandomTargetsModel(_Section):
     count: Annotated[int, Field(strict=True, ge=0, le=1_000_000)]
     seed: Seed = 0
     speed_max_m_s: NonNegReal = 20.0
-    margin_m: NonNegReal = 0.0
+    margin_m: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=100_000)] = 0.0  # beyond: no area
 
 
 _Grouping = _settings(
