@@ -54,6 +54,29 @@ def test_set_message_interval_accepted_asks_for_every_stream() -> None:
     assert M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in asked and M.MAVLINK_MSG_ID_MISSION_CURRENT in asked
 
 
+def test_one_message_refused_does_not_abandon_the_others() -> None:
+    """PX4 1.16 answers MAV_RESULT_FAILED for MISSION_CURRENT (not one of its streams) and accepts the rest."""
+    gcs, veh = MemoryLink.pair(b_system=1)
+    fleet = Fleet([gcs], download_on_discovery=False)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    veh.write(_hb(mav, autopilot=M.MAV_AUTOPILOT_PX4))
+    fleet.poll(0.0)
+    asked, rds = [], []
+    for step in range(12):
+        for m in _drain(veh):
+            if m.get_type() == "REQUEST_DATA_STREAM":
+                rds.append(m)
+            if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+                asked.append(int(m.param1))
+                failed = int(m.param1) == M.MAVLINK_MSG_ID_MISSION_CURRENT
+                result = M.MAV_RESULT_FAILED if failed else M.MAV_RESULT_ACCEPTED
+                veh.write(M.MAVLink_command_ack_message(m.command, result, 0, 0, 255, 190).pack(mav))
+        fleet.poll(0.1 * step)
+    assert asked.index(M.MAVLINK_MSG_ID_MISSION_CURRENT) < asked.index(M.MAVLINK_MSG_ID_VFR_HUD)
+    assert M.MAVLINK_MSG_ID_SYS_STATUS in asked
+    assert rds == []
+
+
 def test_ground_stations_and_cameras_are_not_vehicles_and_silence_means_lost() -> None:
     gcs, veh = MemoryLink.pair(b_system=1)
     fleet = Fleet([gcs], heartbeat_timeout_s=2.0, download_on_discovery=False)

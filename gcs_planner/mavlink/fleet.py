@@ -53,6 +53,11 @@ class FleetEvent:
     sysid: int
 
 
+def _message_name(msg_id: int) -> str:
+    cls = M.mavlink_map.get(msg_id)
+    return cls.msgname if cls is not None else f"message {msg_id}"
+
+
 class _TelemetrySetup:
     """Ask for telemetry: SET_MESSAGE_INTERVAL per message, else REQUEST_DATA_STREAM."""
 
@@ -100,6 +105,12 @@ class _TelemetrySetup:
             return []
         res = self.machine.result
         assert res is not None
+        if not res.ok and res.result not in (None, M.MAV_RESULT_UNSUPPORTED):
+            # the command works but not for this message (PX4 answers FAILED for MISSION_CURRENT,
+            # which its mission manager sends on its own, not as a configurable stream): go on
+            _log.info("sys %d: SET_MESSAGE_INTERVAL %s refused (%s); it comes at the autopilot's own rate, if at all",
+                      self.sysid, _message_name(int(self.machine.params[0])), res.reason)
+            return self._next(now_s)
         if not res.ok and not self.fallback:
             self.fallback = True
             self.queue = []
@@ -249,7 +260,9 @@ class Fleet:
             rec = VehicleRecord(sysid=sysid, link_index=link_index, telemetry=VehicleState(sysid=sysid), first_seen_s=now_s)
             self.vehicles[sysid] = rec
             rec.telemetry.handle(msg, now_s)
-            _log.info("discovered sys %d on link %d (%s, type %d)", sysid, link_index, rec.telemetry.flavour, msg.type)
+            _log.info("discovered sys %d on link %d (%s, type %d)", sysid, link_index, rec.telemetry.flavour, msg.type,
+                      extra={"fields": {"event": "discovered", "sysid": sysid, "link": link_index,
+                                        "autopilot": rec.telemetry.flavour, "mav_type": int(msg.type)}})
             events.append(FleetEvent(kind="discovered", sysid=sysid))
             self._setup(rec, now_s)
             return events
@@ -296,7 +309,11 @@ class Fleet:
                 keep.append(m)
             elif isinstance(m, DownloadMachine) and m.result is not None and m.result.ok:
                 rec.onboard_mission = m.result.items
+                _log.info("sys %d: mission downloaded: %d item(s)", rec.sysid, len(m.result.items),
+                          extra={"fields": {"event": "mission_downloaded", "sysid": rec.sysid, "items": len(m.result.items)}})
                 events.append(FleetEvent(kind="mission_downloaded", sysid=rec.sysid))
+            elif isinstance(m, DownloadMachine) and m.result is not None:
+                _log.warning("sys %d: mission download failed: %s", rec.sysid, m.result.reason)
         rec.machines = keep
         return events
 

@@ -1,0 +1,22 @@
+"""Shared fixtures: the real autopilot SITLs (see tests/autopilots.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from autopilots import RunningAutopilot, running, start_arduplane, start_px4
+
+
+@pytest.fixture
+def arduplane_sitl(tmp_path: Path) -> Iterator[RunningAutopilot]:
+    """ArduPlane SITL from ``GCS_ARDUPLANE_SITL``, with a heartbeat and a 3-D fix (skips when unset)."""
+    yield from running(start_arduplane, tmp_path / "arduplane")
+
+
+@pytest.fixture
+def px4_sitl(tmp_path: Path) -> Iterator[RunningAutopilot]:
+    """PX4 SITL (SIH fixed-wing 10041) from ``GCS_PX4_SITL``, with a heartbeat and a 3-D fix (skips when unset)."""
+    yield from running(start_px4, tmp_path / "px4")
