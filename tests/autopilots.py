@@ -83,17 +83,9 @@ def px4_build() -> Path:
 # --------------------------------------------------------------------- ports
 
 
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("0.0.0.0", port))
-        except OSError:
-            return False
-    return True
-
-
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+def _free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
+    """Whether ``port`` can be bound (UDP by default, ``socket.SOCK_STREAM`` for TCP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
         try:
             s.bind(("0.0.0.0", port))
         except OSError:
@@ -111,7 +103,7 @@ def _listener() -> socket.socket:
 def _arduplane_instance() -> int:
     """The first ``-I N`` whose ports are free: TCP 5760/5762/5763 + 10 N, UDP 5501 + 10 N (RC in)."""
     for n in range(0, 40):
-        if all(_tcp_free(p + 10 * n) for p in (5760, 5762, 5763)) and _udp_free(5501 + 10 * n):
+        if all(_free(p + 10 * n, socket.SOCK_STREAM) for p in (5760, 5762, 5763)) and _free(5501 + 10 * n):
             return n
     raise RuntimeError("no free ArduPilot SITL instance in -I0..39 (TCP 5760 + 10 N, UDP 5501 + 10 N all taken)")
 
@@ -132,7 +124,7 @@ def _px4_instance() -> int:
     """The first ``-i N`` (0-9) with no PX4 server and its UDP ports free (px4-rc.mavlink, px4-rc.sihsim)."""
     for n in range(0, 10):
         ports = (18570 + n, 14580 + n, 14280 + n, 13030 + n, 19450 + n)
-        if not _px4_server_running(n) and all(_udp_free(p) for p in ports):
+        if not _px4_server_running(n) and all(_free(p) for p in ports):
             return n
     raise RuntimeError("no free PX4 SITL instance in -i 0..9 (a PX4 server or its UDP ports in use)")
 

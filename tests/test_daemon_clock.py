@@ -128,9 +128,7 @@ def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
     finally:
         stop.set()
         thread.join(10)
-        daemon.shutdown(grace_s=0.5)
-        daemon.fleet.close()
-        daemon.source.close()
+        daemon.close(grace_s=0.5)
         control_source.close()
         sim.close()
     assert sim.now_s >= 60.0, "the SITL kept its pace"

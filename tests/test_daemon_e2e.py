@@ -119,10 +119,7 @@ def flight():
     finally:
         stop.set()
         thread.join(10)
-        daemon.shutdown(grace_s=1.0)
-        daemon.fleet.close()
-        if daemon.source is not None:
-            daemon.source.close()
+        daemon.close(grace_s=1.0)
         sim.close()
 
 

@@ -188,10 +188,7 @@ def test_a_signed_ground_station_logs_no_key_at_any_level(key_config: Path, tmp_
     finally:
         stop.set()
         thread.join(timeout=5.0)
-        daemon.shutdown(grace_s=0.5)
-        daemon.fleet.close()
-        if daemon.source is not None:
-            daemon.source.close()
+        daemon.close(grace_s=0.5)
         sim.close()
     records = caplog.records
     assert any(KEY.fingerprint in r.getMessage() for r in records)  # the operator is told which key, by its fingerprint

@@ -299,10 +299,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
             daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(10.0, log_status))
     finally:
-        daemon.shutdown()
-        daemon.fleet.close()
-        if daemon.source is not None:
-            daemon.source.close()
+        daemon.close()
         restore()
     log.info("stopped: %s", json.dumps(daemon.summary()))
     return EXIT_OK

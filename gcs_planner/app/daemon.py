@@ -261,6 +261,13 @@ class Daemon:
             self.fleet.tick(pnow)
             time.sleep(0.002)
 
+    def close(self, *, grace_s: float = 5.0) -> None:
+        """:meth:`shutdown`, then close every MAVLink link and the track feed."""
+        self.shutdown(grace_s=grace_s)
+        self.fleet.close()
+        if self.source is not None:
+            self.source.close()
+
     # ------------------------------------------------------------------ events
 
     def _on_event(self, ev: FleetEvent) -> None:
@@ -336,7 +343,9 @@ class Daemon:
         self._next_plan = now + self.scenario.planner.regroup_period_s
         pairs = self.vehicle_states()
         if not pairs:
-            _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)", reason)
+            grounded = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.telemetry.snapshot().fixed_wing)
+            hint = f"; {grounded} on the ground or without a fix (--takeoff flies those on the ground)" if grounded else ""
+            _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)%s", reason, hint)
             self._next_plan = now + min(5.0, self.scenario.planner.regroup_period_s)
             return
         tracks = self.table.tracks(now)

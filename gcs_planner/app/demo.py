@@ -200,10 +200,7 @@ def run_demo(
     finally:
         stop.set()
         sim_thread.join(10.0)
-        daemon.shutdown(grace_s=1.0)
-        daemon.fleet.close()
-        if daemon.source is not None:
-            daemon.source.close()
+        daemon.close(grace_s=1.0)
         sim.close()
     wall = time.monotonic() - t0
     visible = np.array(visible_list)
