@@ -36,6 +36,7 @@ __all__ = [
     "FenceProblem",
     "FleetLayout",
     "Geofence",
+    "Gimbal",
     "Group",
     "Grouping",
     "LoiterCircle",
@@ -158,18 +159,57 @@ class Airframe:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class Gimbal:
+    """The camera's two-axis gimbal (the config's ``camera.gimbal``), see :mod:`gcs_planner.planning.gimbal`.
+
+    Attributes
+    ----------
+    model : "slew" or "ideal"
+        How the Monte Carlo and the demo judge visibility: ``slew``, with the
+        boresight the commanded gimbal reaches (commands every
+        ``1 / command_rate_hz`` s, held in between, slewed at most
+        ``slew_rate_deg_s`` per axis inside the limits); ``ideal``, with the
+        pointing's choice at once, no limits (the behaviour before issue 14).
+    pitch_min_deg, pitch_max_deg : float, deg
+        Pitch range: 0 is the horizon, -90 straight down (within [-90, 90]).
+    yaw_min_deg, yaw_max_deg : float or None, deg
+        Yaw range relative to the aircraft's nose, positive to the right
+        (within [-180, 180]); both None: unlimited (continuous yaw).
+    slew_rate_deg_s : float, deg/s
+        The fastest each axis turns.
+    command_rate_hz : float, Hz
+        How often the ground station sends a pointing command.
+    """
+
+    model: Literal["slew", "ideal"] = "slew"
+    pitch_min_deg: float = -90.0
+    pitch_max_deg: float = 0.0
+    yaw_min_deg: float | None = None
+    yaw_max_deg: float | None = None
+    slew_rate_deg_s: float = 90.0
+    command_rate_hz: float = 2.0
+
+    @property
+    def yaw_limited(self) -> bool:
+        """Whether the yaw axis has end stops."""
+        return self.yaw_min_deg is not None and self.yaw_max_deg is not None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Camera:
     """Gimballed camera: a cone of full angle ``fov_deg`` and a maximum slant range.
 
     ``boresight`` is the pointing policy: ``max_coverage`` (the project's
     default: the cameras are aimed, jointly, so that their cones hold as many
     of the known targets as possible) or ``centroid`` (the paper's reading:
-    each camera stares at its group's centroid on the ground).
+    each camera stares at its group's centroid on the ground).  ``gimbal`` is
+    the mount that carries out the pointing (:class:`Gimbal`).
     """
 
     fov_deg: float
     range_max_m: float
     boresight: Literal["centroid", "max_coverage"] = "max_coverage"
+    gimbal: Gimbal = Gimbal()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -594,7 +634,9 @@ class MissionItem:
     x, y : int
         Latitude and longitude, degrees x 1e7 (0 where unused).
     z : float
-        Altitude, m (relative to home in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``).
+        Altitude, m, in the frame's sense: above mean sea level in ``MAV_FRAME_GLOBAL(_INT)``
+        (the planner's transition and loiter: ``origin.alt_m`` plus the planned altitude),
+        above home in ``MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)`` (PX4's landing sequence).
     mission_type : int
         ``MAV_MISSION_TYPE``.
     """

@@ -272,11 +272,14 @@ class Landing:
     approach_m : (float, float), ENU m
         Approach waypoint flown before ``NAV_LAND``.
     approach_alt_m : float, m above home
+        PX4 refuses a mission whose glide slope from the approach to the
+        touchdown is steeper than ``FW_LND_ANG`` (5 degrees as shipped):
+        40 m over 600 m is 3.8 degrees.
     """
 
     position_m: tuple[float, float] = (0.0, 0.0)
     approach_m: tuple[float, float] = (-600.0, 0.0)
-    approach_alt_m: float = 60.0
+    approach_alt_m: float = 40.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -449,7 +452,18 @@ class TrackSettings:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DaemonSettings:
-    """The planning loop (``daemon:`` in the config); see :class:`gcs_planner.daemon.DaemonOptions`."""
+    """The planning loop (``daemon:`` in the config); see :class:`gcs_planner.daemon.DaemonOptions`.
+
+    ``take_over``: replace a mission found on an aircraft that this ground
+    station did not upload (False: leave that aircraft alone).
+    ``radius_correction``: measure the radius each aircraft flies over a lap
+    and command a corrected one (:mod:`gcs_planner.planning.radius`).
+    ``point_cameras``: aim every aircraft's camera from the tracks (Gimbal
+    Protocol v2 or DO_SET_ROI_LOCATION; False: never command a camera).
+    ``mission_record``: the file recording what it uploaded
+    (:mod:`gcs_planner.app.mission_record`), resolved against the config's
+    folder; None: the default, ``$XDG_STATE_HOME/gcs-planner/missions.json``.
+    """
 
     verify_uploads: bool = True
     replan_track_change: float = 0.3
@@ -458,3 +472,7 @@ class DaemonSettings:
     upload_timeout_s: float = 1.5
     upload_retries: int = 5
     upload_attempts: int = 4
+    take_over: bool = True
+    mission_record: str | None = None
+    radius_correction: bool = True
+    point_cameras: bool = True

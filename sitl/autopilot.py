@@ -15,9 +15,26 @@ track; a leg that starts already past that line starts where the aircraft is,
 and a leg of no length is passed at once, both as ArduPlane), NAV_LOITER_UNLIM (for ever), NAV_LOITER_TURNS, NAV_LOITER_TIME,
 NAV_LOITER_TO_ALT, NAV_TAKEOFF (from the ground once armed: ground roll, lift
 off at AIRSPEED_MIN, climb), NAV_LAND (descend to the point, touch down,
-disarm), NAV_RETURN_TO_LAUNCH (RTL); DO_JUMP, DO_CHANGE_SPEED, DO_SET_HOME;
+disarm), NAV_RETURN_TO_LAUNCH (RTL); DO_JUMP, DO_CHANGE_SPEED (as the command:
+:meth:`Autopilot.change_speed`; a demand lasts until the next mode change or disarm), DO_SET_HOME;
 other DO/CONDITION items are passed over.  At the end of the mission it
-switches to RTL, as ArduPlane does.
+switches to RTL, as ArduPlane does.  The item being flown is held in memory
+as ArduPlane's AP_Mission holds its nav command: a mission written over it
+(:meth:`Autopilot.write_items`, an upload) changes what is flown only once
+that item ends or is restarted (MISSION_SET_CURRENT, MAV_CMD_MISSION_START,
+entering AUTO from another mode; setting AUTO again while in AUTO does not).
+
+Loiter radii are flown as ArduPlane's AP_L1_Control::loiter_radius scales
+them (``loiter_scaling``): times EAS2TAS squared, the ISA density ratio at the
+aircraft's altitude above mean sea level, so wider the higher it flies (about
++7 % at 700 m), or with ``NAVL1_LIM_BANK`` set, at least the radius of a turn
+at that bank at the target airspeed.
+
+Heights: ``alt_m`` everywhere here is metres above home, where the simulated ground
+is (flat, at ``origin.alt_m + home_above_origin_m`` above mean sea level).  Mission
+items and commands are read as ArduPilot reads them (:meth:`Autopilot.height_m`):
+frames 0 and 5 (and 2 for a located command) are above mean sea level, 3 and 6
+above home, 10 and 11 above the terrain, which is the flat ground at home.
 
 The autopilot is a small mutable state object; :meth:`Autopilot.navigate` is
 called at the navigation rate with the aircraft's kinematics and returns a
@@ -32,7 +49,7 @@ __all__ = ["MODES", "MODE_NAMES", "Autopilot", "Event", "Kinematics", "NavDemand
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -73,7 +90,7 @@ class Kinematics:
 
     x_m: float
     y_m: float
-    alt_m: float
+    alt_m: float  # above home (the ground)
     vx_m_s: float
     vy_m_s: float
     psi_rad: float
@@ -93,7 +110,7 @@ class NavDemand:
     direction : int
         +1 clockwise, -1 counter-clockwise.
     alt_m : float
-        Target altitude above the origin.
+        Target height above home (the ground), m.
     speed_m_s : float
         Target airspeed.
     heading_rad : float
@@ -133,6 +150,7 @@ class _ItemState:
     on_circle_s: float | None = None
     angle_rad: float | None = None
     turned_rad: float = 0.0
+    item: StoredItem | None = None  # the item being flown, as read when it started
 
 
 @dataclass(slots=True)
@@ -155,11 +173,15 @@ class Autopilot:
         The ENU origin (mission items arrive as latitude/longitude).
     home_m : (float, float)
         Home, ENU m, on the ground.
+    home_above_origin_m : float
+        Height of home, and of the flat ground, above the origin (``origin.alt_m``), m.
     mode : int
         Initial custom mode.
     armed : bool
     gps_fix : callable() -> bool
         Whether the simulated GPS has a fix (arming checks, home).
+    loiter_scaling : bool
+        Scale loiter radii with altitude as ArduPlane does (see the module).
     """
 
     def __init__(
@@ -168,13 +190,17 @@ class Autopilot:
         params: ParamStore,
         origin: Origin,
         home_m: tuple[float, float],
+        home_above_origin_m: float = 0.0,
         mode: int,
         armed: bool,
         gps_fix: Callable[[], bool],
+        loiter_scaling: bool = True,
     ) -> None:
         self.params = params
+        self.loiter_scaling = loiter_scaling
         self.origin = origin
         self.home_m = home_m
+        self.home_above_origin_m = float(home_above_origin_m)
         self.mode = mode
         self.armed = armed
         self._gps_fix = gps_fix
@@ -215,10 +241,28 @@ class Autopilot:
     def home_lat_lon_e7(self) -> tuple[int, int, float]:
         if not self._gps_fix():
             return 0, 0, 0.0
-        lat, lon, alt = enu_to_geodetic(
+        lat, lon, _ = enu_to_geodetic(
             self.home_m[0], self.home_m[1], 0.0, lat0_deg=self.origin.lat_deg, lon0_deg=self.origin.lon_deg, alt0_m=self.origin.alt_m
         )
-        return round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt)
+        return round(float(lat) * 1e7), round(float(lon) * 1e7), self.home_amsl_m
+
+    @property
+    def home_amsl_m(self) -> float:
+        """Home's altitude above mean sea level, m (flat earth, as ArduPilot's altitudes)."""
+        return float(self.origin.alt_m) + self.home_above_origin_m
+
+    def height_m(self, alt_m: float, frame: int) -> float:
+        """An altitude given in ``frame`` as a height above home (the ground), m.
+
+        As ArduPilot's AP_Mission reads a location: MAV_FRAME_GLOBAL (0),
+        MAV_FRAME_GLOBAL_INT (5) and MAV_FRAME_MISSION (2) are absolute, metres above
+        mean sea level, so home's altitude is taken off; the relative frames (3, 6)
+        are above home already, and the above-terrain frames (10, 11) are above the
+        simulated terrain, the flat ground at home.
+        """
+        if frame in (_m.MAV_FRAME_GLOBAL, _m.MAV_FRAME_GLOBAL_INT, _m.MAV_FRAME_MISSION):
+            return float(alt_m) - self.home_amsl_m
+        return float(alt_m)
 
     def stored_mission(self) -> tuple[StoredItem, ...]:
         """The mission with home at index 0 (as a download returns it)."""
@@ -235,12 +279,11 @@ class Autopilot:
         return max(abs(radius_m), 1.0), (-1 if radius_m < 0 else 1)
 
     def item_enu(self, item: StoredItem) -> tuple[float, float, float]:
-        """ENU position (x, y, altitude above the origin) of a located item."""
+        """ENU position (x, y) and height above home (:meth:`height_m`) of a located item."""
         e, n, _ = geodetic_to_enu(
             item.lat_e7 * 1e-7, item.lon_e7 * 1e-7, 0.0, lat0_deg=self.origin.lat_deg, lon0_deg=self.origin.lon_deg, alt0_m=self.origin.alt_m
         )
-        alt = item.alt_m - self.origin.alt_m if item.frame == _m.MAV_FRAME_GLOBAL else item.alt_m
-        return float(e), float(n), float(alt)
+        return float(e), float(n), self.height_m(item.alt_m, item.frame)
 
     # ------------------------------------------------------------------ commands
 
@@ -258,13 +301,39 @@ class Autopilot:
         if mode == MODES["GUIDED"] and (previous != mode or self._guided is None) and kin is not None:
             r, d = self._loiter_radius()
             self._guided = _Loiter(center_m=(kin.x_m, kin.y_m), radius_m=r, direction=d, alt_m=kin.alt_m)
-        if mode == MODES["AUTO"]:
+        if mode == MODES["AUTO"] and previous != mode:  # ArduPlane: setting the mode it is in changes nothing
             self._item = _ItemState()
         if mode == MODES["TAKEOFF"]:
             self._takeoff_alt_m = None
         if previous != mode:
+            self.speed_m_s = None  # ArduPlane's Mode::enter forgets a DO_CHANGE_SPEED demand (new_airspeed_cm = -1)
             self.events.append(Event(kind="mode", value=mode))
         return True
+
+    def change_speed(self, speed_type: int, speed_m_s: float, throttle_pct: float) -> bool:
+        """DO_CHANGE_SPEED (command or mission item) as ArduPlane's ``Plane::do_change_speed``; False: refused.
+
+        Type 0 (airspeed): -2 returns to ``AIRSPEED_CRUISE``; a speed within
+        ``AIRSPEED_MIN`` .. ``AIRSPEED_MAX`` becomes the demand of AUTO and GUIDED
+        until the next mode change, disarm or reboot.  Type 1 (groundspeed) and a
+        throttle in (0, 100] are accepted as ArduPlane does but change nothing here
+        (no minimum-groundspeed or cruise-throttle model; README, known differences).
+        """
+        if speed_type == 0:
+            if speed_m_s == -2.0:
+                self.speed_m_s = None
+                return True
+            if self.params["AIRSPEED_MIN"] <= speed_m_s <= self.params["AIRSPEED_MAX"]:
+                self.speed_m_s = float(speed_m_s)
+                self._text(f"Set airspeed {int(speed_m_s)} m/s")
+                return True
+        elif speed_type == 1:
+            self._text(f"Set groundspeed {int(speed_m_s)}")
+            return True
+        if 0.0 < throttle_pct <= 100.0:
+            self._text(f"Set throttle {int(throttle_pct)}")
+            return True
+        return False
 
     def arm(self) -> int:
         """MAV_RESULT of an arming request (a GPS fix is needed unless ARMING_SKIPCHK is set)."""
@@ -288,16 +357,28 @@ class Autopilot:
             self._text("Disarm refused: in flight", _m.MAV_SEVERITY_WARNING)
             return _m.MAV_RESULT_FAILED
         self.armed = False
+        self.speed_m_s = None  # ArduPlane forgets a DO_CHANGE_SPEED demand on disarming
         self._text("Throttle disarmed")
         return _m.MAV_RESULT_ACCEPTED
 
-    def replace_mission(self, items: tuple[StoredItem, ...]) -> None:
-        """Install an uploaded mission (items after home)."""
+    def write_items(self, items: tuple[StoredItem, ...]) -> None:
+        """Store a mission (items after home) as an upload writes it, item by item.
+
+        The item being flown in AUTO goes on as it was read when it started, as
+        ArduPlane's does: the stored mission is read again when it ends or is restarted.
+        """
         self.items = items
-        self._jumps = {}
-        if self.current > len(items):
+        flying = self.mode == MODES["AUTO"] and self._item.item is not None and self._item.seq == self.current
+        if self.current > len(items) and not flying:
             self.current = 1
-        self._item = _ItemState()
+
+    def replace_mission(self, items: tuple[StoredItem, ...]) -> None:
+        """Install a mission (items after home) whose upload completed (or a clear).
+
+        As :meth:`write_items`: the item being flown is not restarted.
+        """
+        self.write_items(items)
+        self._jumps = {}
         self.events.append(Event(kind="current", value=self.current))
 
     def set_current(self, seq: int) -> bool:
@@ -324,7 +405,27 @@ class Autopilot:
             return NavDemand(kind="ground", alt_m=kin.alt_m, speed_m_s=0.0)
         if not self.armed:
             return NavDemand(kind="straight", alt_m=0.0, speed_m_s=self._cruise(), heading_rad=kin.psi_rad)
-        return self._nav[self.mode](kin, now_s)
+        demand = self._nav[self.mode](kin, now_s)
+        if demand.kind == "loiter" and self.loiter_scaling:
+            demand = replace(demand, radius_m=self.flown_radius_m(demand.radius_m, kin.alt_m))
+        return demand
+
+    def flown_radius_m(self, radius_m: float, alt_m: float) -> float:
+        """The loiter radius ArduPlane flies for ``radius_m`` at height ``alt_m`` (above home, see :attr:`home_amsl_m`).
+
+        AP_L1_Control::loiter_radius: ``radius * EAS2TAS**2`` (EAS2TAS**2 is the
+        ISA sea-level density over the density at the altitude above mean sea
+        level); with ``NAVL1_LIM_BANK`` > 0, at least the radius of a turn at that
+        bank at the target airspeed, so scaled, unless that is above ``radius_m``.
+        """
+        scale = eas2tas_squared(self.home_amsl_m + alt_m)
+        bank_deg = min(max(self.params["NAVL1_LIM_BANK"], 0.0), 89.0)
+        if bank_deg <= 0.0:
+            return radius_m * scale
+        sea_level_radius = self._cruise() ** 2 / (math.tan(math.radians(bank_deg)) * 9.80665)
+        if sea_level_radius > radius_m:
+            return radius_m * scale
+        return max(sea_level_radius * scale, radius_m)
 
     def _level(self, kin: Kinematics, now_s: float) -> NavDemand:
         if kin.on_ground:
@@ -385,13 +486,15 @@ class Autopilot:
 
     def _auto(self, kin: Kinematics, now_s: float) -> NavDemand:
         for _ in range(len(self.items) + 8):
-            if self.current > len(self.items):
-                self._text("Mission complete, changing mode to RTL")
-                self.set_mode(MODES["RTL"])
-                return self._rtl(kin, now_s)
             seq = self.current
-            item = self.items[seq - 1]
-            if self._item.seq != seq:
+            if self._item.seq == seq and self._item.item is not None:
+                item = self._item.item  # held since it started, whatever was stored over it since
+            else:
+                if seq > len(self.items):
+                    self._text("Mission complete, changing mode to RTL")
+                    self.set_mode(MODES["RTL"])
+                    return self._rtl(kin, now_s)
+                item = self.items[seq - 1]
                 self._start_item(seq, item, kin, now_s)
             handler = self._auto_items.get(item.command)
             if handler is None:  # DO/CONDITION items we only pass over
@@ -405,7 +508,7 @@ class Autopilot:
     def _start_item(self, seq: int, item: StoredItem, kin: Kinematics, now_s: float) -> None:
         prev = self._item
         start = prev.target_m if prev.seq > 0 and prev.seq == seq - 1 else (kin.x_m, kin.y_m)
-        st = _ItemState(seq=seq, start_m=start)
+        st = _ItemState(seq=seq, start_m=start, item=item)
         if item.has_location:
             x, y, alt = self.item_enu(item)
             if item.lat_e7 == 0 and item.lon_e7 == 0:
@@ -504,6 +607,7 @@ class Autopilot:
             if not self._landed:
                 self._landed = True
                 self.armed = False
+                self.speed_m_s = None
                 self._advance(reached=True)
                 self._text("Landed, throttle disarmed")
             return NavDemand(kind="ground", alt_m=0.0, speed_m_s=0.0, touchdown=True)
@@ -529,8 +633,7 @@ class Autopilot:
         return None
 
     def _do_change_speed(self, item: StoredItem, kin: Kinematics, now_s: float) -> NavDemand | None:
-        if item.params[1] > 0:
-            self.speed_m_s = item.params[1]
+        self.change_speed(int(item.params[0]), item.params[1], item.params[2])
         self._advance(reached=False)
         return None
 
@@ -566,6 +669,11 @@ def _past_finish_line(kin: Kinematics, start_m: tuple[float, float], target_m: t
     if d2 < 1e-3:
         return True
     return (ax * (kin.x_m - start_m[0]) + ay * (kin.y_m - start_m[1])) / d2 >= 1.0
+
+
+def eas2tas_squared(alt_amsl_m: float) -> float:
+    """Sea-level density over the density at ``alt_amsl_m`` in the ISA troposphere (EAS2TAS squared)."""
+    return float((1.0 - 2.25577e-5 * min(alt_amsl_m, 11_000.0)) ** -4.25588)
 
 
 def demands_to_arrays(demands: list[NavDemand]) -> dict[str, np.ndarray]:

@@ -6,7 +6,10 @@ encode them back.  What changes between upload and download (documented, and
 what clients comparing missions must tolerate):
 
 * Frames are stored without the INT flavour: 5 -> 0 (GLOBAL), 6 -> 3
-  (GLOBAL_RELATIVE_ALT), 11 -> 10 (GLOBAL_TERRAIN_ALT).  Commands without a
+  (GLOBAL_RELATIVE_ALT), 11 -> 10 (GLOBAL_TERRAIN_ALT); a located command in
+  frame 2 (MISSION) is absolute, as AP_Mission reads it, and stored as 0.
+  0 and 5 are metres above mean sea level, 3 and 6 above home (see
+  :meth:`sitl.autopilot.Autopilot.height_m`).  Commands without a
   location (DO_JUMP, DO_CHANGE_SPEED, RTL, CONDITION_*) download with frame 2
   (MISSION) and x = y = z = 0.
 * Latitude and longitude are kept as integer 1e-7 degrees; a legacy
@@ -74,8 +77,9 @@ LOCATION_COMMANDS = frozenset(
     }
 )
 
-# a global frame is stored as its float twin (MISSION_ITEM_INT's _INT frames included); others are refused
-_STORED_FRAME = {**{f: f for f in INT_FRAME_OF}, **FLOAT_FRAME_OF}
+# a global frame is stored as its float twin (MISSION_ITEM_INT's _INT frames included), frame 2 as the
+# absolute frame 0 (AP_Mission::mavlink_int_to_mission_cmd); others are refused
+_STORED_FRAME = {**{f: f for f in INT_FRAME_OF}, **FLOAT_FRAME_OF, _m.MAV_FRAME_MISSION: _m.MAV_FRAME_GLOBAL}
 _NAN_PARAM = (
     _m.MAV_MISSION_INVALID_PARAM1,
     _m.MAV_MISSION_INVALID_PARAM2,

@@ -73,6 +73,7 @@ def default_specs(airframe: Airframe, *, sysid: int, speedup: float = 1.0, loite
         ParamSpec(name="TKOFF_ALT", param_type=_INT16, default=round(airframe.altitude_m), min_value=0, max_value=32767),
         ParamSpec(name="NAVL1_PERIOD", param_type=_REAL32, default=17.0, min_value=1, max_value=60),
         ParamSpec(name="NAVL1_DAMPING", param_type=_REAL32, default=0.75, min_value=0.6, max_value=1.0),
+        ParamSpec(name="NAVL1_LIM_BANK", param_type=_REAL32, default=0.0, min_value=0, max_value=89),
         ParamSpec(name="AIRSPEED_MIN", param_type=_INT16, default=round(airframe.speed_min_m_s), min_value=5, max_value=100),
         ParamSpec(name="AIRSPEED_MAX", param_type=_INT16, default=round(airframe.speed_max_m_s), min_value=5, max_value=100),
         ParamSpec(

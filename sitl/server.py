@@ -54,8 +54,11 @@ from dataclasses import dataclass
 from gcs_planner.mavlink.link import Link, MavMessage
 from gcs_planner.mavlink.link import mavlink2 as _m
 from gcs_planner.mavlink.signing import LinkSigning, SigningKey, SigningPolicy
+from gcs_planner.model import Gimbal
+from gcs_planner.planning.gimbal import quaternion_from_pitch_yaw
 
 from .autopilot import MODES, Autopilot, Event
+from .gimbal import DEVICE_ID, GimbalDevice, RoiTarget
 from .mission_server import MissionServer, Reply
 from .params import ParamStore
 
@@ -165,6 +168,7 @@ DEFAULT_STREAMS: dict[int, float] = {
     _m.MAVLINK_MSG_ID_ATTITUDE: 1.0,
     _m.MAVLINK_MSG_ID_VFR_HUD: 1.0,
     _m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    _m.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 1.0,  # ArduPilot streams it where a mount is configured
 }
 _DATA_STREAMS: dict[int, tuple[int, ...]] = {
     _m.MAV_DATA_STREAM_EXTENDED_STATUS: (
@@ -244,6 +248,8 @@ class VehicleServer:
         How long the heartbeat reports INITIALISING.
     request_int : bool
         Request mission items with MISSION_REQUEST_INT (PX4) instead of MISSION_REQUEST.
+    gimbal : GimbalDevice, optional
+        The aircraft's mount (:mod:`sitl.gimbal`); default one with the default limits.
     """
 
     def __init__(
@@ -258,8 +264,14 @@ class VehicleServer:
         boot_s: float = 0.0,
         init_s: float = 1.0,
         request_int: bool = False,
+        gimbal: GimbalDevice | None = None,
     ) -> None:
         self.sysid = sysid
+        self.gimbal = gimbal if gimbal is not None else GimbalDevice(Gimbal())
+        #: False: a mount without a gimbal manager (the Gimbal v2 commands UNSUPPORTED, GIMBAL_MANAGER_*
+        #: requests accepted and never answered, as ArduPilot answers for a message it has nothing to send)
+        self.gimbal_manager = True
+        self._sender = (0, 0)
         self.autopilot = autopilot
         self.params = params
         self.links = links
@@ -271,7 +283,9 @@ class VehicleServer:
         self.missions = MissionServer(
             stored=autopilot.stored_mission,
             commit=autopilot.replace_mission,
-            ready=lambda: self._telemetry_fix(),
+            write=autopilot.write_items,
+            ready=lambda: self._now_s - self.boot_s >= self.init_s,
+            running=lambda: autopilot.mode == MODES["AUTO"],
             log_prefix=f"sys {sysid}",
             request_int=request_int,
         )
@@ -298,6 +312,7 @@ class VehicleServer:
             "MISSION_SET_CURRENT": self._on_mission_set_current,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_position_target,
             "TIMESYNC": self._on_timesync,
+            "GIMBAL_MANAGER_SET_PITCHYAW": self._on_gimbal_set_pitchyaw,
         }
         for name, fn in self.missions.handlers.items():
             self._handlers[name] = lambda msg, reply, fn=fn: fn(msg, reply, self._now_s)
@@ -315,6 +330,10 @@ class VehicleServer:
             _m.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             _m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
             _m.MAV_CMD_GET_HOME_POSITION: lambda c: self._cmd_request_message_id(_m.MAVLINK_MSG_ID_HOME_POSITION),
+            _m.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: self._cmd_gimbal_configure,
+            _m.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: self._cmd_gimbal_pitchyaw,
+            _m.MAV_CMD_DO_SET_ROI_LOCATION: self._cmd_roi_location,
+            _m.MAV_CMD_DO_SET_ROI_NONE: self._cmd_roi_none,
         }
         self._builders: dict[int, Callable[[Telemetry], MavMessage | None]] = {
             _m.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
@@ -325,6 +344,9 @@ class VehicleServer:
             _m.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
             _m.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             _m.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            _m.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION: self._gimbal_manager_information,
+            _m.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS: self._gimbal_manager_status,
+            _m.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: self._gimbal_device_attitude_status,
         }
 
     # ------------------------------------------------------------------ output
@@ -360,9 +382,6 @@ class VehicleServer:
         if self._tlm_cache is None:
             self._tlm_cache = self._telemetry()
         return self._tlm_cache
-
-    def _telemetry_fix(self) -> bool:
-        return self._tlm().gps_fix
 
     def _boot_ms(self) -> int:
         return max(0, int((self._now_s - self.boot_s) * 1000.0)) & 0xFFFFFFFF
@@ -617,8 +636,7 @@ class VehicleServer:
         if msg.type_mask & 0b111 == 0b111:
             return
         x, y = self._to_enu(msg.lat_int * 1e-7, msg.lon_int * 1e-7)
-        alt = msg.alt if msg.coordinate_frame in (_m.MAV_FRAME_GLOBAL_RELATIVE_ALT, _m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) else msg.alt - ap.origin.alt_m
-        ap.reposition(x, y, alt, 0.0, 1)
+        ap.reposition(x, y, ap.height_m(msg.alt, msg.coordinate_frame), 0.0, 1)
 
     def _on_timesync(self, msg: MavMessage, reply: Reply) -> None:
         if msg.tc1 == 0:
@@ -636,6 +654,7 @@ class VehicleServer:
             is_int=is_int,
         )
         handler = self._commands.get(msg.command)
+        self._sender = (msg.get_srcSystem(), msg.get_srcComponent())
         if handler is None:
             _log.info("sys %d: unsupported command %d", self.sysid, msg.command)
             result = _m.MAV_RESULT_UNSUPPORTED
@@ -672,8 +691,7 @@ class VehicleServer:
         if not (abs(lat) <= 90 and abs(lon) <= 180) or (c.x == 0 and c.y == 0) or not math.isfinite(c.z):
             return _m.MAV_RESULT_DENIED
         x, y = self._to_enu(lat, lon)
-        relative = c.frame in (_m.MAV_FRAME_GLOBAL_RELATIVE_ALT, _m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-        alt = c.z if relative else c.z - ap.origin.alt_m
+        alt = ap.height_m(c.z, c.frame)
         radius = c.params[2] if math.isfinite(c.params[2]) else 0.0
         ccw = (math.isfinite(c.params[3]) and c.params[3] != 0.0) or radius < 0
         if ap.mode != MODES["GUIDED"]:
@@ -693,9 +711,10 @@ class VehicleServer:
         return self._result(self.autopilot.set_current(int(c.params[0])))
 
     def _cmd_change_speed(self, c: _Cmd) -> int:
-        if c.params[1] > 0:
-            self.autopilot.speed_m_s = float(c.params[1])
-        return _m.MAV_RESULT_ACCEPTED
+        # ArduPlane (GCS_MAVLink_Plane.cpp): only in AUTO and GUIDED, else MAV_RESULT_FAILED; then do_change_speed
+        if self.autopilot.mode not in (MODES["AUTO"], MODES["GUIDED"]):
+            return _m.MAV_RESULT_FAILED
+        return self._result(self.autopilot.change_speed(int(c.params[0]), c.params[1], c.params[2]))
 
     def _cmd_message_interval(self, c: _Cmd) -> int:
         msg_id, interval_us = int(c.params[0]), c.params[1]
@@ -720,7 +739,103 @@ class VehicleServer:
         return _m.MAV_RESULT_ACCEPTED
 
     def _cmd_request_message(self, c: _Cmd) -> int:
-        return self._cmd_request_message_id(int(c.params[0]))
+        msg_id = int(c.params[0])
+        if not self.gimbal_manager and msg_id in (_m.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION, _m.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS):
+            return _m.MAV_RESULT_ACCEPTED
+        return self._cmd_request_message_id(msg_id)
+
+    # ------------------------------------------------------------------ gimbal (sitl.gimbal)
+
+    def _gimbal_device_ok(self, device_id: float) -> bool:
+        return math.isfinite(device_id) and int(device_id) in (0, DEVICE_ID)
+
+    def _cmd_gimbal_configure(self, c: _Cmd) -> int:
+        if not self.gimbal_manager:
+            return _m.MAV_RESULT_UNSUPPORTED
+        if not self._gimbal_device_ok(c.z):
+            return _m.MAV_RESULT_FAILED
+        result, changed = self.gimbal.configure(c.params[0], c.params[1], self._sender)
+        if changed:
+            self.emit(self._gimbal_manager_status(self._tlm()))
+        return result
+
+    def _gimbal_target(self, pitch_deg: float, yaw_deg: float, pitch_rate: float, yaw_rate: float, flags: int) -> bool:
+        """Angle or rate targets as ArduPilot reads them; False when neither is given."""
+        g = self.gimbal
+        if flags & (_m.GIMBAL_MANAGER_FLAGS_RETRACT | _m.GIMBAL_MANAGER_FLAGS_NEUTRAL):
+            g.rest()
+            return True
+        if math.isfinite(pitch_deg) and math.isfinite(yaw_deg):
+            g.point(pitch_deg, yaw_deg, yaw_lock=bool(flags & _m.GIMBAL_MANAGER_FLAGS_YAW_LOCK))
+            return True
+        if math.isfinite(pitch_rate) and math.isfinite(yaw_rate):
+            g.hold()
+            return True
+        return False
+
+    def _cmd_gimbal_pitchyaw(self, c: _Cmd) -> int:
+        if not self.gimbal_manager:
+            return _m.MAV_RESULT_UNSUPPORTED
+        flags = int(c.x) if math.isfinite(c.x) else 0
+        if not self._gimbal_device_ok(c.z):
+            return _m.MAV_RESULT_FAILED
+        ok = self._gimbal_target(c.params[0], c.params[1], c.params[2], c.params[3], flags)
+        return _m.MAV_RESULT_ACCEPTED if ok else _m.MAV_RESULT_FAILED
+
+    def _on_gimbal_set_pitchyaw(self, msg: MavMessage, reply: Reply) -> None:
+        if not self.gimbal_manager or not self._gimbal_device_ok(float(msg.gimbal_device_id)):
+            return
+        self._gimbal_target(math.degrees(msg.pitch), math.degrees(msg.yaw), msg.pitch_rate, msg.yaw_rate, int(msg.flags))
+
+    def _cmd_roi_location(self, c: _Cmd) -> int:
+        ap = self.autopilot
+        if c.is_int:
+            lat, lon = c.x * 1e-7, c.y * 1e-7
+            absolute = c.frame in (_m.MAV_FRAME_GLOBAL, _m.MAV_FRAME_GLOBAL_INT)
+        else:  # ArduPilot converts COMMAND_LONG with the altitude above home
+            lat, lon = c.x, c.y
+            absolute = False
+        if not (abs(lat) <= 90 and abs(lon) <= 180) or (lat == 0 and lon == 0) or not math.isfinite(c.z):
+            return _m.MAV_RESULT_DENIED
+        x, y = self._to_enu(lat, lon)
+        home_z = float(getattr(ap, "home_above_origin_m", 0.0))  # the ENU height of home (relative frames)
+        self.gimbal.set_roi(RoiTarget(x_m=x, y_m=y, z_m=c.z - ap.origin.alt_m if absolute else c.z + home_z))
+        return _m.MAV_RESULT_ACCEPTED
+
+    def _cmd_roi_none(self, c: _Cmd) -> int:
+        self.gimbal.rest()
+        return _m.MAV_RESULT_ACCEPTED
+
+    def _gimbal_manager_information(self, t: Telemetry) -> MavMessage:
+        g = self.gimbal.gimbal
+        caps = (_m.GIMBAL_MANAGER_CAP_FLAGS_HAS_RETRACT | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_NEUTRAL
+                | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_LOCK
+                | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_AXIS | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_FOLLOW
+                | _m.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK | _m.GIMBAL_MANAGER_CAP_FLAGS_CAN_POINT_LOCATION_GLOBAL)
+        yaw_min = g.yaw_min_deg if g.yaw_limited else -180.0
+        yaw_max = g.yaw_max_deg if g.yaw_limited else 180.0
+        return _m.MAVLink_gimbal_manager_information_message(
+            self._boot_ms(), caps, DEVICE_ID, 0.0, 0.0, math.radians(g.pitch_min_deg), math.radians(g.pitch_max_deg),
+            math.radians(yaw_min), math.radians(yaw_max),  # type: ignore[arg-type]
+        )
+
+    def _gimbal_manager_status(self, t: Telemetry) -> MavMessage:
+        flags = _m.GIMBAL_MANAGER_FLAGS_ROLL_LOCK | _m.GIMBAL_MANAGER_FLAGS_PITCH_LOCK
+        if self.gimbal.yaw_lock:
+            flags |= _m.GIMBAL_MANAGER_FLAGS_YAW_LOCK
+        sysid, compid = self.gimbal.primary
+        return _m.MAVLink_gimbal_manager_status_message(self._boot_ms(), flags, DEVICE_ID, sysid, compid, 0, 0)
+
+    def _gimbal_device_attitude_status(self, t: Telemetry) -> MavMessage:
+        a = self.gimbal.attitude
+        q = quaternion_from_pitch_yaw(a.pitch_deg, a.yaw_deg)[0]
+        flags = _m.GIMBAL_DEVICE_FLAGS_ROLL_LOCK | _m.GIMBAL_DEVICE_FLAGS_PITCH_LOCK | _m.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+        if self.gimbal.yaw_lock:
+            flags |= _m.GIMBAL_DEVICE_FLAGS_YAW_LOCK
+        nan = math.nan
+        return _m.MAVLink_gimbal_device_attitude_status_message(
+            0, 0, self._boot_ms(), flags, [float(v) for v in q], nan, nan, nan, 0, nan, nan, DEVICE_ID,
+        )
 
     def _cmd_capabilities(self, c: _Cmd) -> int:
         self.emit(self._autopilot_version(self._tlm()))

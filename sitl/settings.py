@@ -11,8 +11,10 @@ Example::
       rate_hz: 50                # dynamics step (>= 50)
       nav_rate_hz: 10            # guidance update, as ArduPlane's navigation loop
       initial_mode: null         # a mode name; default LOITER airborne, MANUAL on the ground
-      gps_fix_delay_s: 0         # ArduPlane SITL takes about 20 s
+      gps_fix_delay_s: 0         # ArduPlane SITL: a 3-D fix after about 11 s, position and home after 20 s
+      home_above_origin_m: 0     # every home (and the ground it takes off from) this far above origin.alt_m
       mission_request_int: false # true: request items with MISSION_REQUEST_INT (PX4-like)
+      loiter_radius_scaling: true # loiters flown wider with altitude (EAS2TAS squared), as ArduPlane
       seed: 0
       wind: {speed_m_s: 0, from_heading_deg: 0}
       targets: {evasion: hide, speed_max_m_s: 20, update_hz: 10, hide_search_m: 200, hide_hold_s: 30}
@@ -80,7 +82,9 @@ class SitlModel(_Section):
     nav_rate_hz: Annotated[float, Field(allow_inf_nan=False, gt=0, le=1000)] = 10.0
     initial_mode: ModeName | None = None
     gps_fix_delay_s: _NonNeg = 0.0
+    home_above_origin_m: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1000, le=9000)] = 0.0
     mission_request_int: StrictBool = False
+    loiter_radius_scaling: StrictBool = True
     seed: Annotated[int, Field(ge=0)] = 0  # numpy.random.default_rng refuses negative seeds
     wind: WindModel = WindModel()
     targets: TargetsModel = TargetsModel()
@@ -125,7 +129,16 @@ class SitlSettings:
     initial_mode : str or None
     gps_fix_delay_s : float
         Simulated seconds until the GPS fix.
+    home_above_origin_m : float
+        Height of every aircraft's home, and of the flat ground it takes off from and
+        lands on, above the config's origin (``origin.alt_m``), m: HOME_POSITION and
+        GLOBAL_POSITION_INT.alt report ``origin.alt_m`` plus this (plus the height),
+        ``relative_alt`` the height above it.  The city and the targets stay on the
+        origin's ground.
     mission_request_int : bool
+    loiter_radius_scaling : bool
+        Fly loiter radii scaled by EAS2TAS squared (the ISA density ratio at the
+        altitude above mean sea level), as ArduPlane's L1 controller does.
     seed : int
         Seeds the world and the GMTI noise.
     wind_speed_m_s, wind_from_heading_deg : float
@@ -138,7 +151,9 @@ class SitlSettings:
     nav_rate_hz: float = 10.0
     initial_mode: str | None = None
     gps_fix_delay_s: float = 0.0
+    home_above_origin_m: float = 0.0
     mission_request_int: bool = False
+    loiter_radius_scaling: bool = True
     seed: int = 0
     wind_speed_m_s: float = 0.0
     wind_from_heading_deg: float = 0.0

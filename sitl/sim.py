@@ -36,6 +36,7 @@ from .autopilot import MODE_NAMES, MODES, Autopilot, Kinematics, demands_to_arra
 from .clock import RealTimePacer, SimClock
 from .dynamics import G_M_S2, Commands, FleetState, Limits, ground_velocity, step
 from .fastgeo import EnuToGeodetic
+from .gimbal import GimbalDevice
 from .gmti import GmtiSensor, TrackFeed
 from .guidance import bank_from_lateral_accel, climb_demand, l1_loiter, l1_waypoint
 from .params import ParamStore, default_specs
@@ -55,7 +56,7 @@ class GroundTruth:
     ----------
     time_s : float
     sysids : (n,) int
-    aircraft_xyz_m : (n, 3) float, ENU m (z above the origin)
+    aircraft_xyz_m : (n, 3) float, ENU m (z above the origin, not above home)
     course_rad : (n,) float, ground course, rad CCW from east
     airspeed_m_s : (n,) float
     modes : tuple of str
@@ -158,10 +159,21 @@ class Simulation:
         self.vehicles = _fleet_vehicles(scenario, vehicles)
         n = len(self.vehicles)
         ground = settings.start == "ground"
+        # the state's heights are above home, the flat ground of the take-off and landing, which
+        # is sitl.home_above_origin_m above the origin; configured altitudes are above the origin
+        h = float(settings.home_above_origin_m)
+        self._home_above_origin_m = h
+        if not ground:
+            low = [v for v in self.vehicles if v.alt_m - h <= 0.0]
+            if low:
+                raise SitlError(
+                    f"vehicle {low[0].id} starts airborne at {low[0].alt_m:g} m above the origin, not above its home "
+                    f"(sitl.home_above_origin_m {h:g}): raise vehicles[].alt_m or airframe.altitude_m, or use sitl.start: ground"
+                )
         self.state = FleetState(
             x_m=np.array([v.position_m[0] for v in self.vehicles], float),
             y_m=np.array([v.position_m[1] for v in self.vehicles], float),
-            alt_m=np.array([0.0 if ground else v.alt_m for v in self.vehicles], float),
+            alt_m=np.array([0.0 if ground else v.alt_m - h for v in self.vehicles], float),
             psi_rad=np.array([v.course_rad for v in self.vehicles], float),
             airspeed_m_s=np.array([0.0 if ground else v.speed_m_s for v in self.vehicles], float),
             roll_rad=np.zeros(n),
@@ -183,9 +195,11 @@ class Simulation:
                 params=ps,
                 origin=o,
                 home_m=(float(v.position_m[0]), float(v.position_m[1])),
+                home_above_origin_m=h,
                 mode=MODES[initial],
                 armed=not ground,
                 gps_fix=self._gps_fix,
+                loiter_scaling=settings.loiter_radius_scaling,
             )
             srv = VehicleServer(
                 sysid=v.sysid,
@@ -195,6 +209,7 @@ class Simulation:
                 telemetry=lambda i=i: self._telemetry(i),
                 to_enu=self._to_enu,
                 request_int=settings.mission_request_int,
+                gimbal=GimbalDevice(scenario.camera.gimbal),
             )
             self.params.append(ps)
             self.autopilots.append(ap)
@@ -226,7 +241,10 @@ class Simulation:
             los_fn: LosFn = los
 
             def visible(uav: np.ndarray, tgt: np.ndarray) -> np.ndarray:
-                return camera_visible(los_fn, uav, None, tgt, camera)  # the nadir camera
+                bore = self._camera_boresights()
+                if bore is None:
+                    return camera_visible(los_fn, uav, None, tgt, camera)  # no mount commanded: the nadir camera
+                return camera_visible(los_fn, uav, bore, tgt, camera)  # the boresights the mounts reached
 
             self.world = World(
                 buildings=scenario.buildings,
@@ -340,8 +358,10 @@ class Simulation:
         w = self._wind() if not s.on_ground[i] else (0.0, 0.0)
         vel = (v_air * math.cos(psi) + w[0], v_air * math.sin(psi) + w[1])
         if fix:
-            lat, lon, alt = self._geodetic(float(s.x_m[i]), float(s.y_m[i]), float(s.alt_m[i]))
-            lat_e7, lon_e7, alt_amsl = round(lat * 1e7), round(lon * 1e7), alt
+            height = float(s.alt_m[i])  # above home
+            lat, lon, _ = self._geodetic(float(s.x_m[i]), float(s.y_m[i]), height + self._home_above_origin_m)
+            # AMSL as ArduPilot reports it: home's altitude plus the height (flat earth)
+            lat_e7, lon_e7, alt_amsl = round(lat * 1e7), round(lon * 1e7), self._origin.alt_m + self._home_above_origin_m + height
         else:
             lat_e7 = lon_e7 = 0
             alt_amsl = 0.0
@@ -456,8 +476,9 @@ class Simulation:
             self._steps += 1
             now = self.clock.advance(self.dt_s)
             self._tlm_cache.clear()
+            self._step_gimbals(new)
             if self.world is not None and self._steps % self._world_every == 0:
-                uav = np.column_stack([new.x_m, new.y_m, new.alt_m])[~new.on_ground]
+                uav = np.column_stack([new.x_m, new.y_m, new.alt_m + self._home_above_origin_m])[~new.on_ground]
                 self.world.step(uav, now, self.dt_s * self._world_every)
             if self.world is not None and self.gmti is not None and now >= self._next_scan_s:
                 self._next_scan_s += self._gmti_period_s
@@ -468,6 +489,25 @@ class Simulation:
                         feed.publish(records)
             for srv in self.servers:
                 srv.tick(now)
+
+    def _step_gimbals(self, s: FleetState) -> None:
+        """Turn every commanded mount for one step (the others rest, straight down)."""
+        h = self._home_above_origin_m
+        for i, srv in enumerate(self.servers):
+            g = srv.gimbal
+            if g.command is None and g.roi is None:
+                continue
+            heading = 90.0 - math.degrees(float(s.psi_rad[i]))
+            g.step(self.dt_s, heading_deg=heading, uav_xyz=(float(s.x_m[i]), float(s.y_m[i]), float(s.alt_m[i]) + h))
+
+    def _camera_boresights(self) -> np.ndarray | None:
+        """(a, 3) boresights of the airborne aircraft's mounts, or None while no ground station commanded one."""
+        if not any(srv.gimbal.commanded for srv in self.servers):
+            return None
+        s = self.state
+        rows = [srv.gimbal.boresight(90.0 - math.degrees(float(s.psi_rad[i])))
+                for i, srv in enumerate(self.servers) if not s.on_ground[i]]
+        return np.array(rows).reshape(-1, 3)
 
     def advance(self, seconds: float) -> None:
         """Lock-step: run ``seconds`` of simulated time as fast as possible."""
@@ -498,7 +538,7 @@ class Simulation:
         return GroundTruth(
             time_s=self.now_s,
             sysids=np.array(self.sysids()),
-            aircraft_xyz_m=np.column_stack([s.x_m, s.y_m, s.alt_m]),
+            aircraft_xyz_m=np.column_stack([s.x_m, s.y_m, s.alt_m + self._home_above_origin_m]),
             course_rad=np.arctan2(vel[:, 1], vel[:, 0]),
             airspeed_m_s=s.airspeed_m_s.copy(),
             modes=tuple(MODE_NAMES.get(ap.mode, str(ap.mode)) for ap in self.autopilots),

@@ -12,7 +12,7 @@ These are test and benchmark helpers, not the daemon's mission client.
 
 from __future__ import annotations
 
-__all__ = ["LockstepGcs", "SimThread", "VerifiedUpload", "loiter_mission", "upload_verified"]
+__all__ = ["LockstepGcs", "MemoryFeed", "SimThread", "VerifiedUpload", "loiter_mission", "upload_verified"]
 
 import threading
 import time
@@ -33,8 +33,10 @@ from gcs_planner.mavlink.mission_protocol import (
     same_mission,
 )
 from gcs_planner.model import Origin
+from gcs_planner.tracks.feed import TrackSource
 
 from . import sim as _sim
+from .gmti import encode_records
 from .sim import Simulation
 
 
@@ -158,6 +160,7 @@ class LockstepGcs:
         self.link = link
         self.target = target_system
         self.received: list[MavMessage] = []
+        self._booted = False
 
     def send(self, msg: MavMessage) -> None:
         self.link.send(msg)
@@ -186,8 +189,19 @@ class LockstepGcs:
     def set_mode(self, custom_mode: int) -> int | None:
         return self.command_long(_m.MAV_CMD_DO_SET_MODE, _m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
 
+    def wait_booted(self, timeout_s: float = 10.0) -> bool:
+        """Step until a HEARTBEAT past MAV_STATE_BOOT (as ArduPlane, the SITL refuses uploads until then)."""
+        if not self._booted:
+            hb = self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.system_status != _m.MAV_STATE_BOOT, timeout_s)
+            self._booted = hb is not None
+        return self._booted
+
     def upload(self, items: Sequence[MavMessage], timeout_s: float = 10.0) -> int | None:
-        """Upload items (answering MISSION_REQUEST and _INT); the final MISSION_ACK type."""
+        """Upload items (answering MISSION_REQUEST and _INT); the final MISSION_ACK type.
+
+        Waits first for the vehicle to have booted (:meth:`wait_booted`).
+        """
+        self.wait_booted()
         self.send(_m.MAVLink_mission_count_message(self.target, 1, len(items), 0))
         end = self.sim.now_s + timeout_s
         while self.sim.now_s < end:
@@ -235,3 +249,24 @@ def loiter_mission(
     x, y = ll(centre_m)
     items.append(_m.MAVLink_mission_item_int_message(target_system, 1, len(items), frame, 17, 0, 1, 0, 0, radius_m, 0, x, y, alt_m, 0))
     return items
+
+
+class MemoryFeed(TrackSource):
+    """The SITL's GMTI feed in memory, for lock-step tests: :meth:`publish` is the SITL's side, :meth:`poll` the daemon's.
+
+    Pass it to :meth:`Simulation.add_feed` and to the daemon as its track source;
+    the lines arrive as they would over UDP, one record per line, from a fixed sender.
+    """
+
+    spec = "memory"
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[bytes, str]] = []
+
+    def publish(self, records: list[dict]) -> None:
+        for chunk in encode_records(records):
+            self.lines.extend((ln, "127.0.0.1:9") for ln in chunk.split(b"\n") if ln.strip())
+
+    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
+        out, self.lines = self.lines, []
+        return out

@@ -22,7 +22,7 @@ import signal
 import socket
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,6 +36,7 @@ __all__ = [
     "PX4_HOME",
     "RunningAutopilot",
     "arduplane_binary",
+    "free_udp_port",
     "px4_build",
     "running",
     "start_arduplane",
@@ -91,6 +92,13 @@ def _free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
         except OSError:
             return False
     return True
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago (for a SITL serial's ``udpclient:``)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def _listener() -> socket.socket:
@@ -172,6 +180,7 @@ class RunningAutopilot:
     proc: subprocess.Popen[bytes]
     output: Path
     cleanup: list[Path] = field(default_factory=list)
+    instance: int = 0  # ArduPilot's -I N / PX4's -i N (its other ports derive from it)
 
     @property
     def connect(self) -> str:
@@ -270,8 +279,18 @@ def _started(argv: list[str], *, cwd: Path, env: dict[str, str] | None, output: 
 
 
 def start_arduplane(workdir: Path, *, home: tuple[float, float, float] = ARDUPLANE_HOME, heading_deg: float = 0.0,
-                    speedup: float = 10.0, timeout_s: float = READY_TIMEOUT_S) -> RunningAutopilot:
-    """Start ArduPlane SITL in ``workdir``; return once it has a heartbeat and a 3-D fix."""
+                    speedup: float = 10.0, timeout_s: float = READY_TIMEOUT_S, sysid: int | None = None,
+                    serials: Sequence[str] = (), params: dict[str, float] | None = None) -> RunningAutopilot:
+    """Start ArduPlane SITL in ``workdir``; return once it has a heartbeat and a 3-D fix.
+
+    ``params``: parameters set at boot (a defaults file after ``plane.parm``), for those that
+    take effect only at boot (``MNT1_TYPE``).
+
+    ``sysid``: its MAVLink system id (``--sysid``; default the parameter's, 1), distinct per
+    aircraft of a fleet. ``serials``: where SERIAL1, SERIAL2, ... go instead of their TCP
+    ports (``udpclient:127.0.0.1:PORT``, see :func:`free_udp_port`); SERIAL0, the link the
+    start waits on, always goes to :attr:`RunningAutopilot.port`.
+    """
     binary = arduplane_binary()
     workdir.mkdir(parents=True, exist_ok=True)
     output = workdir / "arduplane.out"
@@ -279,10 +298,19 @@ def start_arduplane(workdir: Path, *, home: tuple[float, float, float] = ARDUPLA
     port = int(sock.getsockname()[1])
     try:
         instance = _arduplane_instance()
+        defaults = str(binary.parent / "plane.parm")
+        if params:
+            extra = workdir / "extra.parm"
+            extra.write_text("".join(f"{k} {v:g}\n" for k, v in params.items()))
+            defaults += f",{extra}"
         argv = [str(binary), "--model", "plane", "--speedup", f"{speedup:g}",
-                "--defaults", str(binary.parent / "plane.parm"), f"-I{instance}",
+                "--defaults", defaults, f"-I{instance}",
                 "--home", f"{home[0]},{home[1]},{home[2]:g},{heading_deg:g}", "--wipe",
                 "--serial0", f"udpclient:127.0.0.1:{port}"]
+        for i, spec in enumerate(serials, start=1):
+            argv += [f"--serial{i}", spec]
+        if sysid is not None:
+            argv += ["--sysid", str(sysid)]
         t0 = time.monotonic()
         proc = _started(argv, cwd=workdir, env=None, output=output)
         try:
@@ -294,7 +322,7 @@ def start_arduplane(workdir: Path, *, home: tuple[float, float, float] = ARDUPLA
     finally:
         sock.close()
     return RunningAutopilot(flavour="ardupilot", sysid=sysid, port=port, home=home, workdir=workdir,
-                            heartbeat_s=hb_s, gps_fix_s=fix_s, proc=proc, output=output)
+                            heartbeat_s=hb_s, gps_fix_s=fix_s, proc=proc, output=output, instance=instance)
 
 
 _PX4_GCS_LINE = re.compile(r"^(mavlink start -x -u \$udp_gcs_port_local)(.*)$", re.MULTILINE)
@@ -328,7 +356,7 @@ def _px4_path_dir(build: Path, into: Path, gcs_port: int) -> Path:
 
 
 def start_px4(workdir: Path, *, home: tuple[float, float, float] = PX4_HOME, speed_factor: float = 5.0,
-              timeout_s: float = READY_TIMEOUT_S) -> RunningAutopilot:
+              timeout_s: float = READY_TIMEOUT_S, params: dict[str, float] | None = None) -> RunningAutopilot:
     """Start PX4 SITL (SIH fixed-wing, airframe 10041) in ``workdir``; return once it has a heartbeat and a 3-D fix."""
     build = px4_build()
     workdir.mkdir(parents=True, exist_ok=True)
@@ -346,6 +374,8 @@ def start_px4(workdir: Path, *, home: tuple[float, float, float] = PX4_HOME, spe
                    PX4_SYS_AUTOSTART="10041", PX4_SIMULATOR="sihsim", PX4_SIM_MODEL="sihsim_airplane",
                    PX4_SIM_SPEED_FACTOR=f"{speed_factor:g}", PX4_HOME_LAT=f"{home[0]}", PX4_HOME_LON=f"{home[1]}",
                    PX4_HOME_ALT=f"{home[2]:g}")
+        # parameters set at boot by rcS (its PX4_PARAM_<name> environment variables), e.g. MNT_MODE_IN
+        env.update({f"PX4_PARAM_{k}": f"{v:g}" for k, v in (params or {}).items()})
         argv = [str(exe), "-d", "-i", str(instance), "-w", str(rundir), str(build / "etc")]
         t0 = time.monotonic()
         proc = _started(argv, cwd=rundir, env=env, output=output)
@@ -359,7 +389,7 @@ def start_px4(workdir: Path, *, home: tuple[float, float, float] = PX4_HOME, spe
     finally:
         sock.close()
     return RunningAutopilot(flavour="px4", sysid=sysid, port=port, home=home, workdir=workdir, heartbeat_s=hb_s,
-                            gps_fix_s=fix_s, proc=proc, output=output, cleanup=cleanup)
+                            gps_fix_s=fix_s, proc=proc, output=output, cleanup=cleanup, instance=instance)
 
 
 def running(start: object, workdir: Path) -> Iterator[RunningAutopilot]:

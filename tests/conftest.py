@@ -10,6 +10,16 @@ import pytest
 from autopilots import RunningAutopilot, running, start_arduplane, start_px4
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _mission_record_in_tmp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Every ground station of the run (and `gcs-planner` subprocesses) keeps its mission record
+    (daemon.mission_record's default, $XDG_STATE_HOME/gcs-planner/missions.json) in a temporary folder,
+    never in the user's state folder."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("xdg-state")))
+        yield
+
+
 @pytest.fixture
 def arduplane_sitl(tmp_path: Path) -> Iterator[RunningAutopilot]:
     """ArduPlane SITL from ``GCS_ARDUPLANE_SITL``, with a heartbeat and a 3-D fix (skips when unset)."""

@@ -317,3 +317,29 @@ def test_every_module_exports_what_its_all_lists(module: str) -> None:
     mod = importlib.import_module(module)
     missing = [n for n in getattr(mod, "__all__", ()) if not hasattr(mod, n)]
     assert not missing, f"{module}.__all__ names {missing}, which it does not define"
+
+
+#: The ground station's mission client and what drives it: the SITL's vehicle side must not reuse them.
+GCS_MISSION_CLIENT = ("gcs_planner.mavlink.mission_protocol", "gcs_planner.mavlink.mission_job", "gcs_planner.mavlink.vehicle",
+                      "gcs_planner.mavlink.fleet", "gcs_planner.app")
+#: sitl modules that play the ground station (test and benchmark helpers), allowed to use the client.
+SITL_GCS_SIDE = ("sitl.testing",)
+
+
+def test_the_sitl_vehicle_side_shares_no_mission_client_code() -> None:
+    """Issue 14: the SITL's mission server must not share the ground station's mission client code, or a
+    bug in one would be mirrored in the other and a test of the pair could not find it.  Every module of
+    ``sitl`` but the ground-station helpers, and everything they import, transitively, stays clear of it."""
+    graph = module_graph(IMPORTS)
+    assert "gcs_planner.mavlink.mission_protocol" in graph.get("sitl.testing", set()), "guard: the walk sees the helper's import"
+    bad = []
+    for start in sorted(m for m in MODULES if m.startswith("sitl") and m not in SITL_GCS_SIDE):
+        seen, todo = {start}, [start]
+        while todo:
+            for nxt in graph.get(todo.pop(), ()):
+                if nxt in SITL_GCS_SIDE or nxt in seen:
+                    continue
+                seen.add(nxt)
+                todo.append(nxt)
+        bad += [f"{start} -> {t}" for t in sorted(seen) if any(t == c or t.startswith(c + ".") for c in GCS_MISSION_CLIENT)]
+    assert not bad, "the SITL's vehicle side reaches the ground station's mission client:\n" + "\n".join(bad)

@@ -40,6 +40,8 @@ INTERNAL = {
 FULL = copy.deepcopy(DOWNTOWN)
 FULL["origin"]["alt_m"] = 12.5
 FULL["camera"]["boresight"] = "centroid"
+FULL["camera"]["gimbal"] = {"model": "ideal", "pitch_min_deg": -80, "pitch_max_deg": 10, "yaw_min_deg": -170,
+                            "yaw_max_deg": 170, "slew_rate_deg_s": 60, "command_rate_hz": 5}
 FULL["planner"].update({
     "seed": 4, "preset": "default", "line_of_sight": "numpy",
     "grouping": {"refine": False, "tolerance": 2e-5, "refined_tolerance": 3e-2, "max_iterations": 100, "dense_max": 10},
@@ -56,7 +58,7 @@ FULL["planner"].update({
     "geofence": {"grow_m": 400, "alt_min_m": 20, "alt_max_m": 150, "margin_m": 10, "action": "refuse"},
 })
 FULL["sitl"] = {"start": "ground", "rate_hz": 60, "nav_rate_hz": 20, "initial_mode": "AUTO", "gps_fix_delay_s": 2,
-                "mission_request_int": True, "seed": 5, "wind": {"speed_m_s": 3, "from_heading_deg": 90},
+                "home_above_origin_m": 40, "mission_request_int": True, "loiter_radius_scaling": False, "seed": 5, "wind": {"speed_m_s": 3, "from_heading_deg": 90},
                 "targets": {"evasion": "none", "speed_max_m_s": 10, "update_hz": 5, "hide_search_m": 100, "hide_hold_s": 10},
                 "gmti": {"rate_hz": 2, "sigma_m": 3, "sigma_v_m_s": 0.2, "pd": 0.8, "clutter_per_scan": 1,
                          "id_renew_prob": 0.01, "drop_after_misses": 2}}
@@ -64,10 +66,12 @@ FULL["link"] = {"sysid": 250, "heartbeat_timeout_s": 3, "signing_key": "ab" * 32
 FULL["tracks"] = {"timeout_s": 5, "gate_m": 20, "allow": ["127.0.0.1", "10.0.0.0/8"], "max_datagram_bytes": 1000,
                   "rate_limit_lines_s": 100}
 FULL["daemon"] = {"verify_uploads": False, "replan_track_change": 0.5, "replan_on_loss": False, "circle_tolerance_m": 10,
-                  "upload_timeout_s": 2, "upload_retries": 3, "upload_attempts": 2}
+                  "upload_timeout_s": 2, "upload_retries": 3, "upload_attempts": 2, "take_over": False,
+                  "mission_record": "state/missions.json", "radius_correction": False,
+                  "point_cameras": False}
 
 SECTIONS = [
-    ("origin",), ("area",), ("airframe",), ("camera",), ("planner",), ("planner", "grouping"), ("planner", "loiter"),
+    ("origin",), ("area",), ("airframe",), ("camera",), ("camera", "gimbal"), ("planner",), ("planner", "grouping"), ("planner", "loiter"),
     ("planner", "transition"), ("planner", "transition", "tree"), ("planner", "assignment"), ("planner", "missions"),
     ("planner", "missions", "landing"), ("sitl",), ("sitl", "wind"), ("sitl", "targets"),
     ("sitl", "gmti"), ("link",), ("tracks",), ("daemon",),
@@ -101,7 +105,7 @@ def test_full_config_writes_every_key_the_schema_knows(tmp_path: Path, section: 
 
 def _settings_of(cfg) -> list[object]:
     s, rt, p = cfg.scenario, cfg.runtime, cfg.scenario.planner
-    return [s.origin, s.area, s.airframe, s.camera, p, p.grouping, p.loiter, p.transition, p.assignment, p.missions,
+    return [s.origin, s.area, s.airframe, s.camera, s.camera.gimbal, p, p.grouping, p.loiter, p.transition, p.assignment, p.missions,
             p.landing, p.fence, rt.sitl, rt.sitl.targets, rt.sitl.gmti, rt.link, rt.tracks, rt.daemon]
 
 

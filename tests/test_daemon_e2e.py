@@ -188,6 +188,6 @@ def test_mavsdk_downloads_the_uploaded_mission(flight) -> None:
     for got, want in zip(back[1:], planned[1:], strict=True):  # item 0 is ArduPilot's home
         assert got.command == want.command
         assert (got.x, got.y) == (want.x, want.y)
-        assert got.frame in (3, 6)
+        assert want.frame == 5 and got.frame == 0  # absolute (AMSL), downloaded as ArduPlane does: 0 for 5
         assert got.param3 == pytest.approx(math.trunc(want.param3))
         assert got.z == pytest.approx(want.z, abs=0.01)

@@ -16,47 +16,35 @@ from pymavlink import mavutil
 
 from gcs_planner.config.loader import load_config
 from gcs_planner.app.daemon import Daemon, DaemonOptions
+from gcs_planner.app.mission_record import MissionRecord
 from gcs_planner.mavlink.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.mavlink.mission_job import MissionJob
 from gcs_planner.mavlink.vehicle import CommandMachine
 from gcs_planner.mavlink.tlog import TlogWriter
-from gcs_planner.tracks.feed import TrackIngest, TrackSource
+from gcs_planner.tracks.feed import TrackIngest
 from gcs_planner.tracks.table import TrackTable
-from sitl.gmti import encode_records
 from sitl.sim import Simulation
+from sitl.testing import MemoryFeed
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-class _MemFeed(TrackSource):
-    """The SITL's GMTI feed, in memory: what it publishes, the daemon polls."""
-
-    spec = "memory"
-
-    def __init__(self) -> None:
-        self.lines: list[tuple[bytes, str]] = []
-
-    def publish(self, records: list[dict]) -> None:
-        for chunk in encode_records(records):
-            self.lines.extend((ln, "127.0.0.1:9") for ln in chunk.split(b"\n") if ln.strip())
-
-    def poll(self, now_s: float) -> list[tuple[bytes, str]]:
-        out, self.lines = self.lines, []
-        return out
 
 
 def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
-         sim: Simulation | None = None, feed: _MemFeed | None = None, regroup_period_s: float = 60.0,
-         layout: str | None = None):
+         sim: Simulation | None = None, feed: MemoryFeed | None = None, regroup_period_s: float = 60.0,
+         layout: str | None = None, record: MissionRecord | None = None, shared_hysteresis: float | None = None):
     config = load_config(ROOT / "configs" / "paper.yaml")
     base = config.scenario
     loiter = base.planner.loiter if layout is None else replace(base.planner.loiter, layout=layout)
+    if shared_hysteresis is not None:
+        loiter = replace(loiter, shared_hysteresis=shared_hysteresis)
     scenario = replace(base, planner=replace(base.planner, regroup_period_s=regroup_period_s, loiter=loiter))
     if sim is None:
         sim = Simulation(scenario, replace(config.runtime.sitl, start=start), world=True)
-        feed = _MemFeed()
+        feed = MemoryFeed()
         sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
@@ -64,7 +52,8 @@ def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = 
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0, tlog=writer)
     ingest = TrackIngest(scenario.origin, TrackTable())
     opts = options or DaemonOptions(takeoff=takeoff)
-    daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+    daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
+                    record=record)
     return scenario, sim, daemon, feed, vehicle
 
 
@@ -77,8 +66,9 @@ def _run(sim: Simulation, daemon: Daemon, seconds: float) -> None:
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory):
     tlog = tmp_path_factory.mktemp("tlog") / "flight.tlog"
+    record = MissionRecord(tlog.parent / "missions.json")
     # plans on events only, so that by the end every aircraft has settled on its circle
-    scenario, sim, daemon, feed, _ = _rig(tlog=tlog, regroup_period_s=1000.0)
+    scenario, sim, daemon, feed, _ = _rig(tlog=tlog, regroup_period_s=1000.0, record=record)
     _run(sim, daemon, 150.0)
     daemon.fleet.tlog.flush()
     return scenario, sim, daemon, feed, tlog
@@ -120,7 +110,7 @@ def test_restarted_daemon_keeps_missions_that_match(flown) -> None:
     flown_circles = {s: r.circle for s, r in old.fleet.vehicles.items()}
     # a new ground station on the same aircraft, tolerant of any circle move: it must adopt, not upload
     opts = DaemonOptions(circle_tolerance_m=1e9)
-    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=opts)
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=opts, record=MissionRecord(old.record.path))
     jobs_before = {s: r.job for s, r in new.fleet.vehicles.items()}
     _run(sim, new, 20.0)
     assert new.plans >= 1
@@ -149,8 +139,11 @@ def test_restarted_daemon_keeps_the_shared_circle_its_fleet_flies(flown) -> None
     assert old.plan.layout == "shared"
     flown_circles = {r.circle for r in old.fleet.vehicles.values()}
     assert len(flown_circles) == 1
-    # no tolerance at all: only keeping the very circle (the layout's hysteresis) avoids an upload
-    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0))
+    # no tolerance at all: only keeping the very circle (the layout's hysteresis) avoids an upload. The targets
+    # have moved on since the first plan (they flee the cameras as pointed), so how much better a new circle would
+    # be is the world's business: a hysteresis of 1 keeps any circle the fleet flies, if the layout is told of it
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0), record=MissionRecord(old.record.path),
+                           shared_hysteresis=1.0)
     _run(sim, new, 20.0)
     assert new.plans >= 1 and new.plan.layout == "shared"
     assert all(r.job is None for r in new.fleet.vehicles.values())
@@ -161,9 +154,10 @@ def test_restarted_daemon_keeps_the_shared_circle_its_fleet_flies(flown) -> None
 
 
 def test_restarted_daemon_uploads_when_the_plan_differs(flown) -> None:
-    _, sim, _, feed, _ = flown
+    _, sim, old, feed, _ = flown
     # the restarted ground station is configured for one circle per group: a different plan
-    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0), layout="groups")
+    _, _, new, _, _ = _rig(sim=sim, feed=feed, options=DaemonOptions(circle_tolerance_m=0.0), layout="groups",
+                           record=MissionRecord(old.record.path))
     _run(sim, new, 20.0)
     assert new.plan.layout == "groups"
     assert all(isinstance(r.job, MissionJob) for r in new.fleet.vehicles.values())
@@ -321,3 +315,122 @@ def test_geofence_clipping_is_logged_once_while_it_persists_and_again_when_it_re
     again = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_warning"
              and warning_key(r.fields["warning"]) == clip]
     assert len(again) == 1 and again[0].levelno == logging.WARNING and again[0].getMessage().startswith("plan 6: ")
+
+
+# ---------------------------------------------------------------------------- take over, link loss (issue 14)
+
+
+def _operator_flies_a_loiter(scenario, sim: Simulation, sysid: int = 1) -> list:
+    """Another ground station uploads takeoff-less 'waypoint, then a 150 m loiter' to ``sysid`` and puts it in AUTO."""
+    from sitl.testing import LockstepGcs, loiter_mission
+
+    op, op_vehicle = MemoryLink.pair(a_system=250, b_system=sysid)
+    sim.attach(op_vehicle)
+    gcs = LockstepGcs(sim, op, target_system=sysid)
+    items = loiter_mission(scenario.origin, sysid, (0.0, 600.0), -150.0, 100.0, waypoint_m=(0.0, 300.0))
+    assert gcs.upload(items) == M.MAV_MISSION_ACCEPTED
+    assert gcs.set_mode(10) == M.MAV_RESULT_ACCEPTED  # ArduPlane AUTO
+    return items
+
+
+def _log_lines(caplog: pytest.LogCaptureFixture, text: str) -> list:
+    return [r for r in caplog.records if text in r.getMessage()]
+
+
+@pytest.mark.slow
+def test_an_operators_mission_found_at_start_is_replaced_and_logged(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    scenario, sim, daemon, _, _ = _rig(regroup_period_s=1000.0)
+    _operator_flies_a_loiter(scenario, sim)
+    caplog.set_level(logging.INFO, logger="gcs_planner.app.daemon")
+    _run(sim, daemon, 25.0)
+    [line] = _log_lines(caplog, "replacing the operator's mission")
+    assert line.levelno == logging.WARNING and line.getMessage() == "sys 1: replacing the operator's mission of 3 items"
+    job = daemon.fleet.vehicles[1].job
+    assert isinstance(job, MissionJob) and job.result.ok and job.result.verified
+    assert daemon.record.match(1, job.items, skip_home=True) is not None  # recorded as ours from now on
+    assert all(daemon.fleet.vehicles[s].job.result.ok for s in (2, 3))  # found with no mission: uploaded, nothing replaced
+
+
+@pytest.mark.slow
+def test_take_over_off_leaves_an_operators_aircraft_alone(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from sitl.testing import LockstepGcs
+
+    scenario, sim, daemon, _, _ = _rig(regroup_period_s=1000.0, options=DaemonOptions(take_over=False))
+    items = _operator_flies_a_loiter(scenario, sim)
+    caplog.set_level(logging.INFO, logger="gcs_planner.app.daemon")
+    _run(sim, daemon, 25.0)
+    [line] = _log_lines(caplog, "operator's mission")
+    assert line.levelno == logging.WARNING
+    assert line.getMessage() == "sys 1: flies the operator's mission of 3 items; left alone, not planned for (daemon.take_over: false)"
+    rec = daemon.fleet.vehicles[1]
+    assert rec.job is None and rec.last_upload.startswith("left alone")
+    assert daemon.plans >= 1 and 1 not in {a.vehicle_id for a in daemon.plan.assignment.assignments}
+    assert all(daemon.fleet.vehicles[s].job.result.ok for s in (2, 3))
+    # the aircraft still holds and flies the operator's mission
+    op, op_vehicle = MemoryLink.pair(a_system=251, b_system=1)
+    sim.attach(op_vehicle)
+    onboard = LockstepGcs(sim, op, target_system=1).download()
+    assert [(m.command, m.x, m.y, m.param3) for m in onboard[1:]] == [(m.command, m.x, m.y, m.param3) for m in items[1:]]
+    i = sim.truth().sysids.tolist().index(1)
+    assert sim.truth().modes[i] == "AUTO"
+
+
+class _Silenceable:
+    """The ground station's link with a switch: silenced, nothing goes through either way (a radio outage)."""
+
+    def __init__(self, link: MemoryLink) -> None:
+        self.link = link
+        self.silent = False
+
+    def send(self, msg) -> None:
+        if not self.silent:
+            self.link.send(msg)
+
+    def recv(self, timeout_s: float = 0.0):
+        msg = self.link.recv(timeout_s)
+        return None if self.silent else msg
+
+    def close(self) -> None:
+        self.link.close()
+
+
+@pytest.mark.slow
+def test_a_link_silenced_for_10_s_is_lost_then_recovered_without_a_second_upload(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    scenario, sim, daemon, _, _ = _rig(regroup_period_s=1000.0)
+    link = daemon.fleet.links[0] = _Silenceable(daemon.fleet.links[0])
+    _run(sim, daemon, 25.0)
+    jobs = {s: r.job for s, r in daemon.fleet.vehicles.items()}
+    assert all(j is not None and j.result.ok for j in jobs.values())
+    uploads, circles = len(daemon.upload_times_s), {s: r.circle for s, r in daemon.fleet.vehicles.items()}
+    caplog.set_level(logging.INFO, logger="gcs_planner")
+    before = [(ap.items, ap.current) for ap in sim.autopilots]
+    link.silent = True
+    _run(sim, daemon, 10.0)
+    assert all(r.lost for r in daemon.fleet.vehicles.values())
+    assert sorted(r.getMessage().split(" lost")[0] for r in _log_lines(caplog, " lost: no heartbeat")) == ["sys 1", "sys 2", "sys 3"]
+    truth = sim.truth()
+    assert all(m == "AUTO" for m in truth.modes)  # the aircraft fly on, on their own
+    link.silent = False
+    _run(sim, daemon, 10.0)
+    assert not any(r.lost for r in daemon.fleet.vehicles.values())
+    assert sorted(r.getMessage() for r in caplog.records if r.getMessage().endswith(" recovered")) == [
+        "sys 1 recovered", "sys 2 recovered", "sys 3 recovered"]
+    assert len(daemon.upload_times_s) == uploads and all(daemon.fleet.vehicles[s].job is j for s, j in jobs.items()), \
+        "nothing uploaded again: the missions did not change"
+    truth = sim.truth()
+    on_circle = 0
+    for i, sysid in enumerate(truth.sysids.tolist()):  # the same mission, flown on: towards or on the circle given
+        items, current = before[i]
+        ap = sim.autopilots[i]
+        assert ap.items is items and ap.current >= current and truth.modes[i] == "AUTO"
+        if ap.current == len(ap.items):  # the loiter (after home): on it
+            cx, cy, r, _ = circles[sysid]
+            assert abs(math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) - r) < 0.15 * r
+            on_circle += 1
+    assert on_circle >= 1

@@ -74,8 +74,17 @@ def test_wpl_round_trips_through_pymavlink(tmp_path: Path, flavour: str) -> None
             assert w.command == it.command and w.seq == it.seq and w.autocontinue == it.autocontinue
             assert w.x == pytest.approx(it.lat_deg, abs=1e-7) and w.y == pytest.approx(it.lon_deg, abs=1e-7)
             assert w.z == pytest.approx(it.z, abs=1e-3) and w.param3 == pytest.approx(it.param3)
-            expected = {6: mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 0: mavutil.mavlink.MAV_FRAME_GLOBAL}[it.frame]
+            expected = {
+                5: mavutil.mavlink.MAV_FRAME_GLOBAL,  # absolute: alt above mean sea level
+                0: mavutil.mavlink.MAV_FRAME_GLOBAL,  # ArduPilot's home
+                6: mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,  # PX4's landing, above home
+                2: mavutil.mavlink.MAV_FRAME_MISSION,  # PX4's DO_LAND_START
+            }[it.frame]
             assert w.frame == expected
+            if it.command == mavutil.mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+                # the circle's planned altitude above the origin, as metres above mean sea level
+                c = circles[[t.vehicle_id for t in transitions].index(vid)]
+                assert w.frame == mavutil.mavlink.MAV_FRAME_GLOBAL and w.z == pytest.approx(scenario.origin.alt_m + c.altitude_m)
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
@@ -92,10 +101,16 @@ def test_qgc_plan_round_trip(tmp_path: Path, flavour: str) -> None:
         assert doc["mission"]["plannedHomePosition"] == pytest.approx([-33.9, 179.999, 12.0], abs=1e-7)
         got = doc["mission"]["items"]
         assert len(got) == len(body)
+        assert doc["mission"]["globalPlanAltitudeMode"] == 0  # mixed: each item says its own
         for g, it in zip(got, body, strict=True):
             assert g["type"] == "SimpleItem" and g["command"] == it.command
             lat, lon, alt = g["params"][4:]
             assert round(lat * 1e7) == it.x and round(lon * 1e7) == it.y and alt == it.z
+            # QGroundControl's AltitudeMode says what the frame says: 2 above mean sea level, 1 above home
+            assert (g["frame"], g["AltitudeMode"], g["Altitude"]) == {5: (0, 2, it.z), 6: (3, 1, it.z), 2: (2, 1, it.z)}[it.frame]
+            if it.command == 17:
+                c = circles[[t.vehicle_id for t in transitions].index(vid)]
+                assert g["Altitude"] == pytest.approx(12.0 + c.altitude_m)  # origin.alt_m + planned altitude
             assert -180 <= lon < 180
             assert g["params"][2] == it.param3
 

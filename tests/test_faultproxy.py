@@ -224,7 +224,7 @@ def test_upload_at_30_percent_loss_each_way_downloads_the_planned_mission(missio
 
 
 @pytest.mark.slow
-def test_full_loss_fails_cleanly_and_a_cut_mid_upload_keeps_the_previous_mission(missions):
+def test_full_loss_fails_cleanly_and_a_cut_mid_upload_leaves_a_partial_mission_a_verified_upload_repairs(missions):
     sc, eight, five = missions
     with _Bench(sc, seed=100) as b:
         assert upload_verified(b.link, five, target_system=1, clock=b.clock, policy=LOSSY_POLICY).ok
@@ -235,7 +235,7 @@ def test_full_loss_fails_cleanly_and_a_cut_mid_upload_keeps_the_previous_mission
         assert not r.ok and r.attempts == 2
         assert r.reason == "mission upload to sysid 1 failed after 2 attempt(s): upload timeout, download timeout"
         assert all(u.resends == 3 for u in r.uploads)
-        assert b.sim.autopilots[0].items == before
+        assert b.sim.autopilots[0].items == before  # nothing arrived: nothing changed
         # the link dies after the count and three items: the aircraft times the upload out
         b.loss(0.0)
 
@@ -258,7 +258,10 @@ def test_full_loss_fails_cleanly_and_a_cut_mid_upload_keeps_the_previous_mission
         while b.sim.servers[0].missions.uploading and time.monotonic() < end:
             time.sleep(0.05)
         assert not b.sim.servers[0].missions.uploading
-        assert b.sim.autopilots[0].items == before  # no half-applied mission
+        # not atomic, as ArduPlane: the first new item(s) stored over the previous mission, the rest of it after them
+        after = b.sim.autopilots[0].items
+        assert len(after) == min(len(before), len(eight) - 1)  # cut to the new count (home included)
+        assert after[0] != before[0] and after[2:] == before[2:len(after)]
         assert any("timed out" in t for t in b.sim.servers[0].missions.rejected)
         b.loss(0.0)
         again = upload_verified(b.link, eight, target_system=1, clock=b.clock, policy=short)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_planner.errors import InputError
 from gcs_planner.geo import enu_to_geodetic
@@ -15,7 +17,9 @@ from gcs_planner.mav_enums import (
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
 )
 from gcs_planner.model import Airframe, Origin, VehicleState
 from gcs_planner.planning.missions import (
@@ -46,12 +50,13 @@ def test_loiter_radius_sign_and_fields(direction: str, sign: float) -> None:
     assert home.command == MAV_CMD_NAV_WAYPOINT and home.frame == MAV_FRAME_GLOBAL
     assert (home.x, home.y) == (558_721_000, -42_882_000) and home.z == 10.0
     assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM and loiter.param3 == sign * 250.0
-    assert loiter.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT and loiter.z == 120.0
+    # absolute (AMSL): the origin's 10 m plus the planned 120 m, whatever the aircraft's home
+    assert loiter.frame == MAV_FRAME_GLOBAL_INT and loiter.z == 130.0
     lat, lon, _ = enu_to_geodetic(200.0, -100.0, 0.0, lat0_deg=GLASGOW.lat_deg, lon0_deg=GLASGOW.lon_deg, alt0_m=10.0)
     assert loiter.x == round(float(lat) * 1e7) and loiter.y == round(float(lon) * 1e7)
     wps = items[1:-1]
-    assert wps and all(w.command == MAV_CMD_NAV_WAYPOINT and w.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT for w in wps)
-    assert all(w.z == 120.0 and w.autocontinue == 1 and w.current == 0 for w in items[1:])
+    assert wps and all(w.command == MAV_CMD_NAV_WAYPOINT and w.frame == MAV_FRAME_GLOBAL_INT for w in wps)
+    assert all(w.z == 130.0 and w.autocontinue == 1 and w.current == 0 for w in items[1:])
     assert set(items[1].to_json()) >= {"seq", "frame", "command", "param1", "param2", "param3", "param4", "x", "y", "z", "autocontinue"}
 
 
@@ -60,13 +65,39 @@ def test_px4_has_no_home_and_ends_with_a_landing() -> None:
     land = Landing(position_m=(-300.0, -50.0), approach_m=(-900.0, -50.0), approach_alt_m=50.0)
     items = build_mission(tr, circle, GLASGOW, "px4", landing=land)
     cmds = [it.command for it in items]
-    assert items[0].frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT and items[0].command == MAV_CMD_NAV_WAYPOINT
+    assert items[0].frame == MAV_FRAME_GLOBAL_INT and items[0].command == MAV_CMD_NAV_WAYPOINT
     assert cmds[-4:] == [MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_DO_LAND_START, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND]
+    assert all(it.frame == MAV_FRAME_GLOBAL_INT and it.z == 130.0 for it in items[:-3])
+    # the landing stays above home (approach_alt_m is above home; touchdown on home's ground);
+    # PX4 takes DO_LAND_START only in MAV_FRAME_MISSION
+    assert items[-3].frame == MAV_FRAME_MISSION
+    assert items[-2].frame == items[-1].frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     assert items[-2].z == 50.0 and items[-1].z == 0.0
     lat, lon, _ = enu_to_geodetic(-300.0, -50.0, 0.0, lat0_deg=GLASGOW.lat_deg, lon0_deg=GLASGOW.lon_deg, alt0_m=10.0)
     assert items[-1].x == round(float(lat) * 1e7) and items[-1].y == round(float(lon) * 1e7)
     ardu = build_mission(tr, circle, GLASGOW, "ardupilot")
     assert len(items) == len(ardu) - 1 + 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    alt0_m=st.floats(-400.0, 5000.0, allow_nan=False),
+    altitude_m=st.floats(20.0, 3000.0, allow_nan=False),
+    flavour=st.sampled_from(["ardupilot", "px4"]),
+)
+def test_every_flown_item_is_at_origin_alt_plus_the_planned_altitude(alt0_m: float, altitude_m: float, flavour: str) -> None:
+    """Waypoints and loiter in MAV_FRAME_GLOBAL_INT at origin.alt_m + altitude (AMSL), so the
+    height flown above the origin does not depend on the elevation of the aircraft's home."""
+    tr, circle = _transition()
+    circle = CircleSpec(center_m=circle.center_m, radius_m=circle.radius_m, altitude_m=altitude_m, direction=circle.direction)
+    origin = Origin(lat_deg=GLASGOW.lat_deg, lon_deg=GLASGOW.lon_deg, alt_m=alt0_m)
+    items = build_mission(tr, circle, origin, flavour)  # type: ignore[arg-type]
+    flown = [it for it in items if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM) and it.seq > 0]
+    flown = flown[: [it.command for it in flown].index(MAV_CMD_NAV_LOITER_UNLIM) + 1]  # not PX4's landing approach
+    assert len(flown) >= 2
+    for it in flown:
+        assert it.frame == MAV_FRAME_GLOBAL_INT
+        assert it.z == pytest.approx(alt0_m + altitude_m, abs=1e-9)
 
 
 def test_waypoints_follow_the_path_at_the_l1_spacing() -> None:

@@ -13,7 +13,7 @@ import yaml
 
 from gcs_planner.app.cli import main
 from gcs_planner.config.loader import load_scenario, scenario_from_mapping
-from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_INT
 from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.loiter import circle_visibility
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
@@ -109,11 +109,11 @@ def test_missions_end_in_an_unlimited_loiter(paper) -> None:
         assert [it.seq for it in items] == list(range(len(items)))
         assert items[0].command == MAV_CMD_NAV_WAYPOINT  # ArduPilot home placeholder
         loiter = items[-1]
-        assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM and loiter.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM and loiter.frame == MAV_FRAME_GLOBAL_INT
         circle = next(c for c in plan.circles if c.group == by_vehicle[vid].group_id)
         assert loiter.param3 == pytest.approx(circle.radius_m if circle.direction == "cw" else -circle.radius_m)
-        assert loiter.z == pytest.approx(circle.altitude_m)
-        assert all(it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT for it in items[1:])
+        assert loiter.z == pytest.approx(s.origin.alt_m + circle.altitude_m)  # above mean sea level
+        assert all(it.frame == MAV_FRAME_GLOBAL_INT for it in items[1:])
 
 
 def _doc() -> dict:
@@ -175,6 +175,14 @@ def test_px4_flavour_appends_a_landing() -> None:
     s = scenario_from_mapping(doc, source="test")
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
     from gcs_planner.mav_enums import MAV_CMD_DO_LAND_START, MAV_CMD_NAV_LAND
+
+    # the approach (-600, 0) is outside this config's geofence: the landing cannot be dropped like a
+    # transition waypoint, so no mission is uploaded (PX4 would refuse it without its landing)
+    assert not plan.missions and any("-600, 0" in w for w in plan.warnings), plan.warnings
+    doc["planner"]["missions"]["landing"]["approach_m"] = [-150, 0]
+    s = scenario_from_mapping(doc, source="test")
+    plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert len(plan.missions) == len(s.vehicles), plan.warnings
 
     for items in plan.missions.values():
         cmds = [it.command for it in items]

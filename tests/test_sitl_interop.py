@@ -58,7 +58,8 @@ def test_pymavlink_client_upload_readback_auto_loiter(scenario):
             return None
 
         client.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        hb = wait(lambda x: x.get_type() == "HEARTBEAT")
+        # past INITIALISING: before that uploads are refused with NO_SPACE, as ArduPlane refuses them
+        hb = wait(lambda x: x.get_type() == "HEARTBEAT" and x.system_status != m.MAV_STATE_BOOT)
         assert (hb.type, hb.autopilot) == (m.MAV_TYPE_FIXED_WING, m.MAV_AUTOPILOT_ARDUPILOTMEGA)
         assert hb.get_srcSystem() == 1
         items = loiter_mission(scenario.origin, 1, (250.0, 350.0), 200.0, 100.0, waypoint_m=(100.0, 250.0))

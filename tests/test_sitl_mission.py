@@ -60,14 +60,24 @@ def test_request_int_option_and_legacy_download(scenario):
     assert back[1].x == pytest.approx(items[1].x * 1e-7, abs=1e-5)  # float32 degrees
 
 
-def test_unsupported_command_keeps_previous_mission(scenario):
+def test_unsupported_command_ends_the_upload_leaving_what_was_written(scenario):
+    """As ArduPlane's: the refused item ends the upload; the items before it are stored over the
+    previous mission, whose items after them stay (up to the new count)."""
     sim, gcs, _ = _sim(scenario)
-    assert gcs.upload(_mission(scenario)) == m.MAV_MISSION_ACCEPTED
+    first = _mission(scenario)
+    assert gcs.upload(first) == m.MAV_MISSION_ACCEPTED
     bad = _mission(scenario)
     bad[1] = m.MAVLink_mission_item_int_message(1, 1, 1, 6, 31000, 0, 1, 0, 0, 0, 0, bad[1].x, bad[1].y, 100, 0)
     assert gcs.upload(bad) == m.MAV_MISSION_UNSUPPORTED
     assert len(sim.autopilots[0].items) == 2
-    assert any("previous mission kept" in r for r in sim.servers[0].missions.rejected)
+    assert any("no item of it written" in r for r in sim.servers[0].missions.rejected)
+    moved = loiter_mission(scenario.origin, 1, (600.0, 350.0), 150.0, 80.0, waypoint_m=(300.0, 0.0))
+    moved[2] = m.MAVLink_mission_item_int_message(1, 1, 2, 6, 31000, 0, 1, 0, 0, 0, 0, moved[2].x, moved[2].y, 80, 0)
+    assert gcs.upload(moved) == m.MAV_MISSION_UNSUPPORTED
+    back = gcs.download()
+    assert (back[1].x, back[1].y, back[1].z) == (moved[1].x, moved[1].y, 80.0)  # the new waypoint
+    assert (back[2].x, back[2].y, back[2].param3) == (first[2].x, first[2].y, 200.0)  # the old loiter after it
+    assert any("items 1-1 of it written" in r for r in sim.servers[0].missions.rejected)
 
 
 @pytest.mark.parametrize(
@@ -85,6 +95,7 @@ def test_coordinates_out_of_range(scenario, x, y, result):
 def test_out_of_order_duplicate_and_beyond_count(scenario):
     sim, gcs, _ = _sim(scenario)
     items = _mission(scenario)
+    assert gcs.wait_booted()
     gcs.send(m.MAVLink_mission_count_message(1, 1, 3, 0))
     req = gcs.wait_type("MISSION_REQUEST")
     assert req.seq == 0
@@ -118,7 +129,8 @@ def test_client_vanishing_mid_upload_times_out_and_keeps_mission(scenario):
     assert ack is not None and ack.type == m.MAV_MISSION_OPERATION_CANCELLED
     repeats = [x for x in gcs.received if x.get_type() == "MISSION_REQUEST" and x.seq == 1]
     assert len(repeats) == 1 + sim.servers[0].missions.retries
-    assert sim.autopilots[0].items == before
+    assert any(x.get_type() == "STATUSTEXT" and x.text == "Mission upload timeout" for x in gcs.received)
+    assert sim.autopilots[0].items == before  # only home was sent, and a count of 5 cuts nothing
     sim.advance(2.0)  # the simulator keeps running
     assert sim.now_s > 10
 
@@ -133,16 +145,22 @@ def test_fence_and_rally_unsupported(scenario, mission_type):
     assert gcs.wait_type("MISSION_ACK").type == m.MAV_MISSION_UNSUPPORTED
 
 
-def test_before_gps_fix_home_is_zero_and_uploads_refused(scenario):
+def test_uploads_refused_while_initialising_not_for_want_of_a_fix(scenario):
+    """As measured on ArduPlane: NO_SPACE ("Only 0 items are supported") while the heartbeat says
+    INITIALISING / BOOT, accepted right after, GPS fix or not; before the fix home and positions are 0."""
     sim, gcs, _ = _sim(scenario, gps_fix_delay_s=20.0)
     gcs.send(m.MAVLink_mission_count_message(1, 1, 3, 0))
     assert gcs.wait_type("MISSION_ACK").type == m.MAV_MISSION_NO_SPACE
+    assert any(x.get_type() == "STATUSTEXT" and x.text == "Only 0 items are supported" for x in gcs.received)
+    hb = gcs.wait_type("HEARTBEAT")
+    assert (hb.custom_mode, hb.system_status) == (16, m.MAV_STATE_BOOT)
+    assert sim.now_s < sim.servers[0].init_s
     back = gcs.download()
     assert (back[0].x, back[0].y, back[0].z) == (0, 0, 0.0)
     pos = gcs.wait_type("GLOBAL_POSITION_INT")
     assert (pos.lat, pos.lon) == (0, 0)
-    sim.advance(20.0)
-    assert gcs.upload(_mission(scenario)) == m.MAV_MISSION_ACCEPTED
+    assert gcs.upload(_mission(scenario)) == m.MAV_MISSION_ACCEPTED  # booted: accepted before the fix
+    assert sim.now_s < 5.0
 
 
 def test_clear_all_and_set_current(scenario):

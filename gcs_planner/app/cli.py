@@ -9,6 +9,7 @@ from __future__ import annotations
 __all__ = ["main"]
 
 import argparse
+import gc
 import json
 import logging
 import math
@@ -194,6 +195,20 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_run_options(run, required=True)
     run.set_defaults(func=_cmd_run)
 
+    setup = sub.add_parser("setup-signing", help="install the MAVLink 2 signing key on the aircraft (SETUP_SIGNING)")
+    setup.add_argument("--connect", action="append", default=[], metavar="CONN", required=True,
+                       help="a link to the aircraft, as for the ground station (repeat for more); send it over a link "
+                       "nobody else hears: the key travels in clear")
+    setup.add_argument("--config", metavar="CONFIG.yaml", help="the key is this config's link.signing_key (and our "
+                       "system id its link.sysid)")
+    setup.add_argument("--key", metavar="KEY", help="the key instead: a file holding its 64 hex characters (or the "
+                       "characters themselves, which other users can then read in the process list)")
+    setup.add_argument("--sysid", type=bounded_int(1, 255), help="our MAVLink system id, 1-255 (default link.sysid, 255)")
+    setup.add_argument("--timeout", type=positive_float(), metavar="S", default=10.0,
+                       help="wait at most S seconds for the aircraft and their signed messages (default 10)")
+    setup.add_argument("-v", "--verbose", action="count", default=0)
+    setup.set_defaults(func=_cmd_setup_signing)
+
     demo = sub.add_parser("demo", help="the whole loop on this machine: built-in SITL + the ground station")
     demo.add_argument("--config", default=str(_DEFAULT_CONFIG), metavar="CONFIG.yaml", help="default: configs/paper.yaml")
     demo.add_argument("--minutes", type=positive_float(), default=10.0, help="simulated minutes (default 10)")
@@ -232,6 +247,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return EXIT_OK
+    finally:
+        if argv is None:  # the console script, about to exit: skip the interpreter's final collection of
+            gc.freeze()  # the planner's objects (3-5 s after "stopped" on a loaded 2-core machine; 0.1 s so)
 
 
 def _stop_flag() -> tuple[threading.Event, Callable[[], None]]:
@@ -291,18 +309,69 @@ def _cmd_run(args: argparse.Namespace) -> int:
         else:
             def log_status() -> None:
                 for r in daemon.status():
-                    log.info("sys %d %s %s %s group %s last upload: %s", r.sysid, r.mode, "LOST" if r.lost else "ok",
+                    log.info("sys %d %s %s %s group %s last upload: %s; camera: %s", r.sysid, r.mode, "LOST" if r.lost else "ok",
                              "no fix" if r.position_m is None else nums(r.position_m, sep=","),
-                             "-" if r.group is None else group_label(r.group), r.last_upload or "-",
+                             "-" if r.group is None else group_label(r.group), r.last_upload or "-", r.camera or "-",
                              extra={"fields": {"event": "status", "sysid": r.sysid, "mode": r.mode, "lost": r.lost,
-                                               "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload}})
+                                               "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload,
+                                               "camera_method": r.camera_method, "camera": r.camera}})
 
             daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(10.0, log_status))
+            log_status()  # and each aircraft's state at the end
     finally:
         daemon.close()
         restore()
     log.info("stopped: %s", json.dumps(daemon.summary()))
     return EXIT_OK
+
+
+_LOOPBACK_PREFIXES = ("udp:127.", "udpin:127.", "udpout:127.", "tcp:127.", "tcpin:127.", "udp:localhost:",
+                      "udpin:localhost:", "udpout:localhost:", "tcp:localhost:", "tcpin:localhost:")
+
+
+def _cmd_setup_signing(args: argparse.Namespace) -> int:
+    """Install the signing key on every aircraft heard (README, "MAVLink 2 signing"); exit 1 if one did not take it."""
+    from ..mavlink.link import PymavlinkLink  # noqa: PLC0415  (sockets: only here)
+    from ..mavlink.signing import load_key  # noqa: PLC0415
+    from ..mavlink.signing_setup import install_key  # noqa: PLC0415
+
+    if bool(args.config) == bool(args.key):
+        raise _CliError("setup-signing: give the key with exactly one of --config CONFIG.yaml (its link.signing_key) "
+                        "or --key KEY")
+    own = args.sysid
+    if args.config:
+        link_settings = load_config(args.config).runtime.link
+        if link_settings.signing_key is None:
+            raise _CliError(f"setup-signing: {args.config} has no link.signing_key (64 hex characters or a key file)")
+        key = load_key(link_settings.signing_key.reveal())
+        own = own if own is not None else link_settings.sysid
+    else:
+        key = load_key(args.key)
+    own = own if own is not None else 255
+    setup_logging(json_lines=False, console=None, verbose=args.verbose)
+    log = logging.getLogger("gcs_planner.app.setup_signing")
+    links: list[PymavlinkLink] = []
+    try:
+        for spec in args.connect:
+            try:
+                links.append(PymavlinkLink(spec, source_system=own, source_component=190))
+            except GcsPlannerError as exc:
+                raise _CliError(f"--connect {exc}") from None
+            if not spec.startswith(_LOOPBACK_PREFIXES):
+                log.warning("%s: SETUP_SIGNING carries the key in clear: send it over a link nobody else hears "
+                            "(a USB cable), never over a radio", spec)
+        results = install_key(links, key, timeout_s=args.timeout)
+    finally:
+        for link in links:
+            link.close()
+    for r in results:
+        who = f"sys {r.sysid}" if r.sysid else "no aircraft"
+        print(f"{r.link}: {who}: {r.detail}")
+    ok = bool(results) and all(r.installed for r in results)
+    if ok:
+        print(f"signing key {key.fingerprint} in use; fly with link.signing_key set to it and link.require_signing: true "
+              f"(ArduPilot still takes unsigned messages on its SERIAL0, channel 0: keep that port off any radio)")
+    return EXIT_OK if ok else 1
 
 
 def _every(period_s: float, fn: Callable[[], None]) -> Callable[[], None]:

@@ -15,6 +15,14 @@ mission counts as changed when the aircraft's loiter circle moves by more than
 aircraft has no verified mission of ours: an aircraft already loitering where
 the new plan wants it is left alone.
 
+A mission found on an aircraft (downloaded on discovery, recovery and reboot)
+is adopted, and counts as uploaded, only when the
+:class:`~gcs_planner.app.mission_record.MissionRecord` of what this ground
+station uploaded holds it, item by item; any other mission is the operator's:
+replaced by the plan (logged as its own WARNING line, "sys N: replacing the
+operator's mission of M items"), or with ``take_over`` off left alone, that
+aircraft not planned for (logged once).
+
 Every plan warning is logged as its own WARNING line when it first appears
 (keyed by :func:`warning_key`, so that changing measurements do not make it
 new), not again while it persists, at INFO when it clears, and again when it
@@ -41,17 +49,23 @@ from typing import Any
 
 import numpy as np
 
+from .mission_record import MissionRecord
+from .speed_demand import SpeedDemands
 from ..mavlink.fleet import Fleet, FleetEvent, VehicleRecord
+from ..mavlink.gimbal import CameraControl
 from ..geo import enu_to_geodetic, geodetic_to_enu
-from ..mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from ..mav_enums import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_INT
 from ..mavlink.mission_job import MissionJob
 from ..mavlink.mission_protocol import DownloadMachine, RetryPolicy
 from ..mavlink.vehicle import CommandMachine
 from ..model import Plan, VehicleState
 from ..scenario import Scenario
+from ..planning.camera import ground_aim, point_cameras
 from ..planning.geofence import check_mission
+from ..planning.gimbal import pitch_yaw_from_vectors
 from ..planning.missions import MissionItem, first_item_ahead, loiter_changed, loiter_key
-from ..planning.phasing import SPEED_STEP_M_S, plan_speeds
+from ..planning.phasing import plan_speeds
+from ..planning.radius import RadiusLoop, commanded_radius_m, lap_radius, next_gain, swept_rad
 from ..planning.pipeline import PlanningContext, build_plan
 from ..text import group_label, num
 from ..tracks.feed import TrackIngest, TrackSource
@@ -60,6 +74,7 @@ from ..tracks.table import TrackTable
 _log = logging.getLogger("gcs_planner.app.daemon")
 
 _PHASE_PERIOD_S = 1.0  # phase keeping runs once a second (daemon clock)
+_CAMERA_MIN_WALL_S = 0.1  # pointing commands: camera.gimbal.command_rate_hz on the daemon clock, at most 10 a wall second
 
 # a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
 _NUMBER = re.compile(r"(\b(?:vehicles?|groups?|sys|sysid|and)\s+)?([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)")
@@ -103,6 +118,15 @@ class DaemonOptions:
     upload_attempts : int
     airborne_alt_m : float
         Above this (relative to home) and armed, an aircraft counts as airborne.
+    take_over : bool
+        Replace a mission found on an aircraft that this ground station did not
+        upload (the mission record does not hold it); False: leave the aircraft
+        alone.
+    radius_loop : RadiusLoop
+        The closed loop on the loiter radius flown (``daemon.radius_correction``).
+    point_cameras : bool
+        Aim the aircraft's cameras from the tracks (``daemon.point_cameras``);
+        False: no gimbal discovery, no pointing commands.
     """
 
     takeoff: bool = False
@@ -114,6 +138,9 @@ class DaemonOptions:
     policy: RetryPolicy = RetryPolicy()
     upload_attempts: int = 4
     airborne_alt_m: float = 10.0
+    take_over: bool = True
+    radius_loop: RadiusLoop = RadiusLoop()
+    point_cameras: bool = True
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -131,6 +158,8 @@ class VehicleStatus:
     group: int | None
     circle_distance_m: float | None
     last_upload: str
+    camera_method: str = ""  # "probing", "gimbal_v2", "roi" ("" before discovery)
+    camera: str = ""  # one line: method, last command, the attitude the mount reports
 
 
 class Daemon:
@@ -150,6 +179,9 @@ class Daemon:
         Folder for every plan's JSON.
     plan_writer : callable(Path, Plan), optional
         Writes a plan document (the CLI passes the JSON writer).
+    record : MissionRecord, optional
+        What this ground station uploaded, across restarts; by default one in
+        memory (only this run's uploads are its own).
     """
 
     def __init__(
@@ -164,6 +196,7 @@ class Daemon:
         protocol_clock: Callable[[], float] = time.monotonic,
         plan_out: Path | None = None,
         plan_writer: Callable[[Path, Plan], None] | None = None,
+        record: MissionRecord | None = None,
     ) -> None:
         self.scenario = scenario
         self.fleet = fleet
@@ -175,6 +208,9 @@ class Daemon:
         self.protocol_clock = protocol_clock
         self.plan_out = plan_out
         self.plan_writer = plan_writer
+        self.record = record if record is not None else MissionRecord(None)
+        self.foreign: dict[int, int] = {}  # sysid -> items of the operator's mission found on it, until replaced
+        self.left_alone: set[int] = set()  # sysids flying an operator's mission, not planned for (take_over off)
         self.context = PlanningContext.from_scenario(scenario)
         self.plan: Plan | None = None
         self.plans = 0
@@ -184,10 +220,17 @@ class Daemon:
         self._tracks_at_plan = 0
         self._pending_event: str | None = "start"
         self.upload_times_s: list[float] = []
-        self.speed_commands: dict[int, float] = {}  # last airspeed demand sent per sysid (phase keeping)
+        self.speed_demands = SpeedDemands()  # phase keeping's airspeed demands: sent, in force, lapsed
+        self._speed_machines: dict[int, CommandMachine] = {}  # per sysid: the DO_CHANGE_SPEED awaiting its answer
         self._next_phase_s = -math.inf
         self.active_warnings: dict[str, str] = {}  # warning_key -> latest text, of the last plan (status)
         self._warning_since: dict[str, int] = {}  # warning_key -> the plan it appeared in
+        self.cameras: dict[int, CameraControl] = {}  # per sysid: the camera commanding (a machine in its record)
+        self._next_camera_s = -math.inf
+        self._camera_wall_s = -math.inf
+        self._low_home_warned: set[tuple[int, float]] = set()  # (sysid, home AMSL m) told its plan is too low
+        self.radius_gain: dict[int, float] = {}  # per sysid: commanded / planned loiter radius (closed loop), kept across plans
+        self._laps: dict[int, _LapSamples] = {}  # per sysid: positions on its loiter since the last lap
 
     # ------------------------------------------------------------------ loop
 
@@ -208,15 +251,39 @@ class Daemon:
         for ev in self.fleet.tick(pnow):
             self._on_event(ev)
         self._finish_jobs(pnow)
+        if self.options.radius_loop.enabled:
+            self._measure_radii(pnow)
         self.table.prune(now)
         if self._plan_due(now):
             self._plan(now, pnow)
         if now >= self._next_phase_s:
             self._next_phase_s = now + _PHASE_PERIOD_S
             self._keep_phases(pnow)
+        self._command_cameras(now, pnow)
+
+    @property
+    def speed_commands(self) -> dict[int, float]:
+        """Airspeed demands (phase keeping) the aircraft accepted and still hold, by sysid, m/s."""
+        return self.speed_demands.in_force()
 
     def _keep_phases(self, pnow: float) -> None:
-        """Phase keeping on shared circles: DO_CHANGE_SPEED where the demand moved by a step."""
+        """Phase keeping on shared circles: DO_CHANGE_SPEED where the demand moved by a step or lapsed.
+
+        Sent only to an aircraft flying its mission (AUTO, PX4 AUTO.MISSION), armed, with no upload
+        in progress; sent again when the autopilot dropped it (module :mod:`.speed_demand`).
+        """
+        now = self.clock()
+        self._speed_answers(now)
+        for sysid in list(self.speed_demands.demands):
+            rec = self.fleet.vehicles.get(sysid)
+            snap = rec.telemetry.snapshot() if rec is not None else None
+            gone = self.speed_demands.lapsed(sysid, mode_changes=snap.mode_changes) if snap is not None else None
+            if gone is not None and snap is not None:
+                _log.info("sys %d: airspeed demand %.1f m/s lapsed: the mode changed (now %s), and the autopilot drops "
+                          "DO_CHANGE_SPEED on every mode change; sent again while it flies its mission in AUTO",
+                          sysid, gone.speed_m_s, snap.mode,
+                          extra={"fields": {"event": "speed_lapsed", "sysid": sysid, "speed_m_s": gone.speed_m_s,
+                                            "why": "mode", "mode": snap.mode}})
         if self.plan is None:
             return
         pairs = [(rec, vs) for rec, vs in self.vehicle_states() if rec.job is None or rec.job.done]
@@ -225,16 +292,42 @@ class Daemon:
                              airframe=self.scenario.airframe, settings=self.scenario.planner.loiter)
         for sysid, v in speeds.items():
             rec = by_id.get(sysid)
-            if rec is None or abs(self.speed_commands.get(sysid, math.inf) - v) < SPEED_STEP_M_S:
+            if rec is None:
                 continue
-            self.speed_commands[sysid] = v
+            snap = rec.telemetry.snapshot()
+            if not snap.armed or snap.mode not in ("AUTO", "AUTO.MISSION"):
+                continue  # ArduPlane refuses it outside AUTO/GUIDED; PX4 would apply it to an operator's Hold or RTL
+            if not self.speed_demands.due(sysid, v, mode_changes=snap.mode_changes, now_s=now):
+                continue
             cmd = CommandMachine(
                 MAV_CMD_DO_CHANGE_SPEED, (0.0, v, -1.0, 0.0, 0.0, 0.0, 0.0), target_system=sysid,
                 target_component=rec.telemetry.compid, own_system=self.fleet.own_sysid, rtt=rec.rtt,
             )
+            self.speed_demands.sent(sysid, v, mode_changes=snap.mode_changes, now_s=now)
+            self._speed_machines[sysid] = cmd
             rec.machines.append(cmd)
             self.fleet.send_to(rec, cmd.start(pnow))
             _log.debug("sys %d: airspeed %.1f m/s (phase keeping)", sysid, v)
+
+    def _speed_answers(self, now: float) -> None:
+        """Take in the answers to DO_CHANGE_SPEED; a refusal is logged (once per reason) and retried later."""
+        for sysid, cmd in list(self._speed_machines.items()):
+            if not cmd.done:
+                continue
+            del self._speed_machines[sysid]
+            res = cmd.result
+            assert res is not None
+            v = cmd.params[1]
+            news = self.speed_demands.answered(sysid, ok=res.ok, reason=res.reason)
+            if res.ok and news:
+                _log.info("sys %d: airspeed demand %.1f m/s accepted", sysid, v,
+                          extra={"fields": {"event": "speed_demand", "sysid": sysid, "speed_m_s": v, "ok": True}})
+            elif not res.ok and news:
+                _log.warning("sys %d: airspeed demand %.1f m/s (DO_CHANGE_SPEED) not accepted: %s; phase keeping tries "
+                             "again every %.0f s (ArduPlane takes it only in AUTO or GUIDED, between AIRSPEED_MIN and "
+                             "AIRSPEED_MAX)", sysid, v, res.reason, self.speed_demands.retry_s,
+                             extra={"fields": {"event": "speed_demand", "sysid": sysid, "speed_m_s": v, "ok": False,
+                                               "reason": res.reason}})
 
     def run(self, should_stop: Callable[[], bool], *, idle_s: float = 0.005, on_step: Callable[[], None] | None = None) -> None:
         """Step until ``should_stop()``; sleeps ``idle_s`` between passes."""
@@ -272,6 +365,15 @@ class Daemon:
 
     def _on_event(self, ev: FleetEvent) -> None:
         rec = self.fleet.vehicles.get(ev.sysid)
+        if ev.kind in ("rebooted", "recovered"):
+            self._speed_machines.pop(ev.sysid, None)
+            gone = self.speed_demands.forget(ev.sysid)  # a reboot forgets it; a silent link may have hidden a mode change
+            if gone is not None and gone.accepted:
+                _log.info("sys %d: airspeed demand %.1f m/s counted as lapsed (%s); sent again", ev.sysid, gone.speed_m_s,
+                          ev.kind, extra={"fields": {"event": "speed_lapsed", "sysid": ev.sysid,
+                                                     "speed_m_s": gone.speed_m_s, "why": ev.kind}})
+        if rec is not None and ev.kind in ("discovered", "rebooted"):
+            self._discover_camera(rec)
         if ev.kind == "mission_downloaded" and rec is not None:
             self._adopt_onboard(rec)
             return
@@ -280,17 +382,141 @@ class Daemon:
         self._pending_event = f"sys {ev.sysid} {ev.kind}"
 
     def _adopt_onboard(self, rec: VehicleRecord) -> None:
-        """A downloaded mission that ends in our kind of loiter counts as uploaded."""
+        """Judge a downloaded mission: ours (the record holds it: adopt it), none, or the operator's."""
         items = rec.onboard_mission or ()
+        self.foreign.pop(rec.sysid, None)
+        self.left_alone.discard(rec.sysid)
+        flavour = rec.telemetry.snapshot().flavour
+        skip_home = flavour != "px4"  # ArduPilot's item 0 is home, rewritten by the aircraft
+        if len(items) <= (1 if skip_home else 0):
+            return  # no mission (ArduPilot: home only)
+        ours = self.record.match(rec.sysid, items, skip_home=skip_home)
+        if ours is None:
+            self._not_ours(rec, len(items))
+            return
         loiters = [it for it in items if it.command == MAV_CMD_NAV_LOITER_UNLIM]
+        rec.last_upload = f"adopted ({ours.state} {ours.uploaded_utc})"
         if not loiters:
+            _log.info("sys %d flies a mission of %d items that this ground station uploaded (%s), without a loiter",
+                      rec.sysid, len(items), ours.uploaded_utc)
             return
         lo = loiters[-1]
         o = self.scenario.origin
         e, n, _ = geodetic_to_enu(lo.x * 1e-7, lo.y * 1e-7, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
         rec.circle = (float(e), float(n), abs(lo.param3), "cw" if lo.param3 > 0 else "ccw")
         rec.uploaded_key = rec.circle
-        _log.info("sys %d already flies a loiter at (%s) r %.0f m", rec.sysid, f"{num(e)}, {num(n)}", abs(lo.param3))
+        _log.info("sys %d already flies a loiter at (%s) r %.0f m, of the mission this ground station uploaded (%s)",
+                  rec.sysid, f"{num(e)}, {num(n)}", abs(lo.param3), ours.uploaded_utc,
+                  extra={"fields": {"event": "adopted", "sysid": rec.sysid, "items": len(items), "uploaded_utc": ours.uploaded_utc}})
+
+    def _not_ours(self, rec: VehicleRecord, count: int) -> None:
+        """A mission this ground station did not upload: replaced at the next plan, or (take_over off) left alone."""
+        rec.uploaded_key = None
+        rec.circle = None
+        fields = {"event": "foreign_mission", "sysid": rec.sysid, "items": count, "take_over": self.options.take_over}
+        if self.options.take_over:
+            self.foreign[rec.sysid] = count
+            _log.info("sys %d flies a mission of %d items that this ground station did not upload: the plan replaces it",
+                      rec.sysid, count, extra={"fields": fields})
+            return
+        self.left_alone.add(rec.sysid)
+        rec.last_upload = "left alone: operator's mission"
+        _log.warning("sys %d: flies the operator's mission of %d items; left alone, not planned for (daemon.take_over: false)",
+                     rec.sysid, count, extra={"fields": fields})
+
+    # ------------------------------------------------------------------ camera
+
+    def _discover_camera(self, rec: VehicleRecord) -> None:
+        """Ask the aircraft for its gimbal manager (again after a reboot): Gimbal v2 or ROI."""
+        if not self.options.point_cameras:
+            return
+        pnow = self.protocol_clock()
+        cc = self.cameras.get(rec.sysid)
+        if cc is None:
+            link = self.fleet.links[rec.link_index]
+            cc = CameraControl(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.fleet.own_sysid,
+                               own_component=int(getattr(link, "source_component", 190)))
+            self.cameras[rec.sysid] = cc
+            msgs = cc.start(pnow)
+        else:
+            msgs = cc.restart(pnow)
+        if cc not in rec.machines:
+            rec.machines.append(cc)
+        self.fleet.send_to(rec, msgs)
+
+    def _command_cameras(self, now: float, pnow: float) -> None:
+        """Point every discovered camera, ``camera.gimbal.command_rate_hz`` times a (daemon clock) second.
+
+        The pointing is the Monte Carlo's (:func:`point_cameras` over the current
+        tracks, each aircraft's task from the latest plan); sent as Gimbal v2
+        pitch and earth-frame yaw, or as a region of interest where the boresight
+        meets the ground.
+        """
+        if now < self._next_camera_s or pnow - self._camera_wall_s < _CAMERA_MIN_WALL_S:
+            return
+        self._next_camera_s = now + 1.0 / self.scenario.camera.gimbal.command_rate_hz
+        self._camera_wall_s = pnow
+        o = self.scenario.origin
+        recs, xyz = [], []
+        for rec in sorted(self.fleet.vehicles.values(), key=lambda r: r.sysid):
+            cc = self.cameras.get(rec.sysid)
+            snap = rec.telemetry.snapshot()
+            if cc is None or cc.method == "probing" or rec.lost or not snap.fixed_wing or not snap.position_valid:
+                continue
+            e, n, _ = geodetic_to_enu(snap.lat_deg, snap.lon_deg, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
+            home_above_origin = snap.home[2] - o.alt_m if snap.home is not None else 0.0
+            recs.append(rec)
+            xyz.append((float(e), float(n), max(home_above_origin + snap.alt_rel_m, 1.0)))
+        if not recs:
+            return
+        tracks = self.table.tracks(now)
+        aims = np.full((len(recs), 2), np.nan)
+        groups: list[np.ndarray] = []
+        tasks = self._camera_tasks()
+        for i, rec in enumerate(recs):
+            task = tasks.get(rec.sysid)
+            if task is not None:
+                aims[i] = task[0]
+            members = task[1] if task is not None else ()
+            groups.append(tracks.positions_m[np.isin(tracks.ids, members)] if len(members) else np.zeros((0, 2)))
+        if len(tracks) == 0 and not tasks:
+            return  # nothing known to look at: leave the cameras as they are
+        uav = np.array(xyz)
+        try:
+            bore = point_cameras(uav, self.scenario.camera, los=self.context.los, area=self.scenario.area,
+                                 picture_xy=tracks.positions_m, aims_xy=aims, groups_xy=groups)
+        except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
+            _log.error("camera pointing failed: %s: %s", type(exc).__name__, exc)
+            return
+        ground = ground_aim(uav, bore, max_distance_m=self.scenario.camera.range_max_m)
+        for i, rec in enumerate(recs):
+            cc = self.cameras[rec.sysid]
+            if cc.method == "gimbal_v2":
+                last_yaw = cc.last_command[1] if cc.last_command is not None and len(cc.last_command) == 2 else 0.0
+                pitch, yaw = pitch_yaw_from_vectors(bore[i : i + 1], yaw_fallback_deg=[last_yaw])
+                msgs = cc.point_gimbal(float(pitch[0]), float(yaw[0]), pnow)
+            else:
+                lat, lon, _ = enu_to_geodetic(float(ground[i, 0]), float(ground[i, 1]), 0.0, lat0_deg=o.lat_deg,
+                                              lon0_deg=o.lon_deg, alt0_m=o.alt_m)
+                msgs = cc.point_roi(float(lat), float(lon), o.alt_m)
+            self.fleet.send_to(rec, msgs)
+
+    def _camera_tasks(self) -> dict[int, tuple[tuple[float, float], tuple[int, ...]]]:
+        """Per sysid: its group's centroid (the aim) and track ids, from the latest plan (as the Monte Carlo's tasks)."""
+        plan = self.plan
+        if plan is None or plan.assignment is None:
+            return {}
+        circles = {c.group: c for c in plan.circles}
+        groups = {g.id: g for g in plan.grouping.groups}
+        out = {}
+        for a in plan.assignment.assignments:
+            g = groups.get(a.group_id)
+            c = circles.get(a.group_id)
+            if g is None and c is None:
+                continue
+            aim = g.centroid_m if g is not None else c.aim_m  # type: ignore[union-attr]
+            out[a.vehicle_id] = ((float(aim[0]), float(aim[1])), tuple(g.target_ids) if g is not None else ())
+        return out
 
     # ------------------------------------------------------------------ planning
 
@@ -311,7 +537,7 @@ class Daemon:
         a = self.scenario.airframe
         for rec in sorted(self.fleet.vehicles.values(), key=lambda r: r.sysid):
             snap = rec.telemetry.snapshot()
-            if rec.lost or not snap.fixed_wing or not snap.position_valid:
+            if rec.lost or not snap.fixed_wing or not snap.position_valid or rec.sysid in self.left_alone:
                 continue
             if any(isinstance(m, DownloadMachine) for m in rec.machines):
                 continue  # reading the mission it already flies: one transfer at a time
@@ -381,6 +607,7 @@ class Daemon:
             c = circles[a.group_id]
             rec.assigned_group = a.group_id
             key = loiter_key(c)
+            self._adopt_radius_gain(rec, key)
             if not loiter_changed(rec.uploaded_key, key, self.options.circle_tolerance_m):
                 continue
             if rec.sysid not in plan.missions:
@@ -391,6 +618,9 @@ class Daemon:
                 if problems:
                     upload_warnings.extend(f"sys {rec.sysid}: not uploaded: {pr.message}" for pr in problems)
                     continue
+            if rec.sysid in self.foreign:
+                _log.warning("sys %d: replacing the operator's mission of %d items", rec.sysid, self.foreign.pop(rec.sysid),
+                             extra={"fields": {"event": "take_over", "sysid": rec.sysid}})
             self._start_job(rec, items, key, pnow)
             uploads += 1
         warnings = [*plan.warnings, *upload_warnings]
@@ -446,17 +676,129 @@ class Daemon:
         if vs.flavour == "ardupilot" and out:
             lat, lon, alt = snap.home if snap.home else (snap.lat_deg, snap.lon_deg, 0.0)
             out[0] = replace(out[0], x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=float(alt))
+        # the planned altitude above mean sea level (the loiter's, in MAV_FRAME_GLOBAL_INT): the takeoff
+        # climbs to it, and an aircraft whose home is near or above it would fly into the ground
+        o = self.scenario.origin
+        alt_amsl = next((it.z for it in out if it.command == MAV_CMD_NAV_LOITER_UNLIM and it.frame == MAV_FRAME_GLOBAL_INT),
+                        o.alt_m + self.scenario.airframe.altitude_m)
+        if snap.home is not None and alt_amsl - snap.home[2] < self.options.airborne_alt_m:
+            key = (rec.sysid, round(snap.home[2]))
+            if key not in self._low_home_warned:
+                self._low_home_warned.add(key)
+                _log.warning("sys %d: the planned altitude %.1f m above mean sea level (origin.alt_m %g + %g m) is %.1f m "
+                             "above its home at %.1f m: check origin.alt_m and the planned altitude",
+                             rec.sysid, alt_amsl, o.alt_m, alt_amsl - o.alt_m, alt_amsl - snap.home[2], snap.home[2])
         airborne = snap.armed and snap.alt_rel_m > self.options.airborne_alt_m
         if self.options.takeoff and not airborne:
             at = 1 if vs.flavour == "ardupilot" else 0
             lat, lon, _ = enu_to_geodetic(vs.position_m[0], vs.position_m[1], 0.0, lat0_deg=self.scenario.origin.lat_deg,
                                           lon0_deg=self.scenario.origin.lon_deg, alt0_m=self.scenario.origin.alt_m)
-            takeoff = MissionItem(seq=at, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=MAV_CMD_NAV_TAKEOFF, current=0,
-                                  autocontinue=1, param1=15.0, param2=0.0, param3=0.0, param4=0.0,
-                                  x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)), z=float(self.scenario.airframe.altitude_m))
+            # param1: ArduPlane's minimum climb pitch; PX4 has no such parameter (FW_TKO_PITCH_MIN) and downloads 0
+            # absolute, as the mission: ArduPlane and PX4 both climb to it less home's altitude
+            takeoff = MissionItem(seq=at, frame=MAV_FRAME_GLOBAL_INT, command=MAV_CMD_NAV_TAKEOFF, current=0,
+                                  autocontinue=1, param1=15.0 if vs.flavour == "ardupilot" else 0.0, param2=0.0, param3=0.0, param4=0.0,
+                                  x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)), z=float(alt_amsl))
             out.insert(at, takeoff)
             out = [replace(it, seq=i) for i, it in enumerate(out)]
+        gain = self.radius_gain.get(rec.sysid, 1.0)
+        if gain != 1.0:  # the aircraft's radius correction, kept across plans
+            out = [replace(it, param3=math.copysign(commanded_radius_m(abs(it.param3), gain), it.param3))
+                   if it.command == MAV_CMD_NAV_LOITER_UNLIM else it for it in out]
         return out
+
+    # ------------------------------------------------------------------ radius flown (closed loop)
+
+    def _measure_radii(self, pnow: float) -> None:
+        """Collect each aircraft's positions on its loiter; at every full lap, correct the radius it is given.
+
+        Positions count while the aircraft's current item is the loiter of the mission this
+        run uploaded and verified (MISSION_CURRENT), after ``radius_loop.settle_rad`` of it
+        (the capture); a new upload or a lost link starts over.
+        """
+        o = self.scenario.origin
+        for rec in self.fleet.vehicles.values():
+            job = rec.job
+            res = job.result if job is not None and job.done else None
+            pending = any(isinstance(m, _Deferred) for m in rec.machines)
+            if rec.lost or res is None or not res.ok or pending or rec.circle is None or rec.uploaded_key != job.tag:
+                self._laps.pop(rec.sysid, None)
+                continue
+            loiter = next((it for it in job.items if it.command == MAV_CMD_NAV_LOITER_UNLIM), None)
+            snap = rec.telemetry.snapshot()
+            if loiter is None or snap.mission_seq != loiter.seq or not snap.position_valid:
+                self._laps.pop(rec.sysid, None)
+                continue
+            lap = self._laps.get(rec.sysid)
+            if lap is None or lap.job is not job:
+                lap = self._laps[rec.sysid] = _LapSamples(job)
+            fix = (snap.lat_deg, snap.lon_deg)
+            if fix == lap.last_fix:
+                continue
+            lap.last_fix = fix
+            e, n, _ = geodetic_to_enu(snap.lat_deg, snap.lon_deg, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
+            lap.points.append((float(e), float(n)))
+            centre = (rec.circle[0], rec.circle[1])
+            if not lap.settled:
+                if swept_rad(np.array(lap.points), centre) >= self.options.radius_loop.settle_rad:
+                    lap.settled = True
+                    lap.points = lap.points[-1:]
+                continue
+            measured = lap_radius(np.array(lap.points), centre)
+            if measured is None:
+                continue
+            lap.points = lap.points[-1:]
+            self._correct_radius(rec, job.items, loiter, measured.radius_m, measured.fit_center_m, pnow)
+
+    def _adopt_radius_gain(self, rec: VehicleRecord, key: tuple[float, float, float, str]) -> None:
+        """An adopted mission (a restarted ground station) flies the planned circle with a corrected radius: keep it.
+
+        Its loiter radius then differs from the plan's by the aircraft's correction; when
+        the centre and direction are the plan's and the ratio is within the loop's bounds,
+        the ratio becomes the aircraft's gain and the mission counts as the plan's.
+        """
+        old = rec.uploaded_key
+        loop = self.options.radius_loop
+        if not loop.enabled or old is None or rec.job is not None or rec.sysid in self.radius_gain or key[2] <= 0:
+            return
+        ratio = old[2] / math.ceil(key[2] - 1e-9)
+        if old[3] != key[3] or math.hypot(old[0] - key[0], old[1] - key[1]) > self.options.circle_tolerance_m \
+                or abs(old[2] - key[2]) <= 0.5 or not (loop.gain_min <= ratio <= loop.gain_max):
+            return
+        self.radius_gain[rec.sysid] = ratio
+        rec.uploaded_key = rec.circle = key
+        _log.info("sys %d: its loiter of %.0f m is the planned %.0f m circle with a radius correction: kept",
+                  rec.sysid, old[2], key[2])
+
+    def _correct_radius(self, rec: VehicleRecord, items: tuple[MissionItem, ...] | list[MissionItem], loiter: MissionItem,
+                        flown_m: float, fit_center_m: tuple[float, float], pnow: float) -> None:
+        """One lap measured: keep the command, or upload the loiter with a corrected radius."""
+        assert rec.circle is not None
+        loop = self.options.radius_loop
+        planned = rec.circle[2]
+        commanded = abs(loiter.param3)
+        gain = commanded / planned
+        new_gain = next_gain(gain, planned, flown_m, loop)
+        new_cmd = commanded_radius_m(planned, new_gain)
+        off = math.hypot(fit_center_m[0] - rec.circle[0], fit_center_m[1] - rec.circle[1])
+        fields = {"event": "radius_correction", "sysid": rec.sysid, "planned_m": planned, "commanded_m": commanded,
+                  "flown_m": flown_m, "next_commanded_m": new_cmd, "gain": new_gain, "fit_center_offset_m": off}
+        self.radius_gain[rec.sysid] = new_cmd / planned
+        if new_cmd == commanded:
+            _log.info("sys %d: radius flown %.1f m over a lap (planned %.0f m, commanded %.0f m): command kept",
+                      rec.sysid, flown_m, planned, commanded, extra={"fields": {**fields, "action": "kept"}})
+            return
+        _log.info("sys %d: radius flown %.1f m over a lap (planned %.0f m, commanded %.0f m): commanding %.0f m",
+                  rec.sysid, flown_m, planned, commanded, new_cmd, extra={"fields": {**fields, "action": "corrected"}})
+        if new_gain in (loop.gain_min, loop.gain_max):
+            _log.warning("sys %d: the radius correction is at its bound (commanded %.0f m for %.0f m planned, flown %.1f m, "
+                         "centre %.0f m off): wind or a mis-tuned loiter controller?", rec.sysid, new_cmd, planned, flown_m, off)
+        # the loiter alone (ArduPilot: after home; PX4: before its landing sequence): the aircraft stays on its circle
+        first = 1 if rec.telemetry.snapshot().flavour != "px4" else 0
+        kept = [it for it in items if it.seq < first or it.seq >= loiter.seq]
+        out = [replace(it, seq=i, param3=math.copysign(new_cmd, loiter.param3) if it.seq == loiter.seq else it.param3)
+               for i, it in enumerate(kept)]
+        assert rec.uploaded_key is not None
+        self._start_job(rec, out, rec.uploaded_key, pnow)
 
     def _start_job(self, rec: VehicleRecord, items: list[MissionItem], key: tuple[float, float, float, str], pnow: float) -> None:
         if rec.job is not None and not rec.job.done:
@@ -485,8 +827,13 @@ class Daemon:
         if rec.job is not None and not rec.job.done:
             rec.machines.append(_Deferred(job, rec.job))
             return
+        self._begin(rec, job, pnow)
+
+    def _begin(self, rec: VehicleRecord, job: MissionJob, pnow: float) -> None:
+        """Start ``job`` (recorded as sent before its first message)."""
         rec.job = job
         rec.last_upload = "uploading"
+        self.record.sent(rec.sysid, job.items, flavour=job.flavour)
         self.fleet.send_to(rec, job.start(pnow))
 
     def _item_ahead(self, rec: VehicleRecord, items: list[MissionItem], first_seq: int) -> Callable[[], int]:
@@ -510,8 +857,7 @@ class Daemon:
         for rec in self.fleet.vehicles.values():
             for d in [m for m in rec.machines if isinstance(m, _Deferred) and m.ready]:
                 rec.machines.remove(d)
-                rec.job = d.job
-                self.fleet.send_to(rec, d.job.start(pnow))
+                self._begin(rec, d.job, pnow)
             job = rec.job
             if job is None or not job.done or job.reported:
                 continue
@@ -519,6 +865,7 @@ class Daemon:
             res = job.result
             assert res is not None
             if res.ok:
+                self.record.verified(rec.sysid, job.items, flavour=job.flavour)
                 rec.uploaded_key = job.tag
                 rec.circle = job.tag
                 rec.last_upload_s = self.clock()
@@ -554,10 +901,12 @@ class Daemon:
                 pos = (float(e), float(n), snap.alt_rel_m)
                 if rec.circle is not None:
                     dist = math.hypot(pos[0] - rec.circle[0], pos[1] - rec.circle[1]) - rec.circle[2]
+            cc = self.cameras.get(rec.sysid)
             rows.append(
                 VehicleStatus(sysid=rec.sysid, link=rec.link_index, flavour=snap.flavour, mode=snap.mode, armed=snap.armed,
                               lost=rec.lost, planned=snap.fixed_wing, position_m=pos, group=rec.assigned_group,
-                              circle_distance_m=dist, last_upload=rec.last_upload)
+                              circle_distance_m=dist, last_upload=rec.last_upload,
+                              camera_method=cc.method if cc is not None else "", camera=cc.describe() if cc is not None else "")
             )
         return rows
 
@@ -575,6 +924,16 @@ def _group_word(group: int) -> str:
     """``g3``, ``shared``, ``idle`` (the plan log line's assignments)."""
     label = group_label(group)
     return f"g{label}" if label.lstrip("-").isdigit() else label
+
+
+class _LapSamples:
+    """Positions (ENU m) of one aircraft on the loiter of one job, since the last lap measured."""
+
+    def __init__(self, job: MissionJob) -> None:
+        self.job = job
+        self.points: list[tuple[float, float]] = []
+        self.last_fix: tuple[float, float] | None = None
+        self.settled = False
 
 
 class _Deferred:

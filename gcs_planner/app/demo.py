@@ -5,9 +5,13 @@ GMTI feed, both UDP), paced at ``speedup`` times real time in a thread; the
 daemon runs against it exactly as against real aircraft, with the
 simulation's clock for its schedule.  Every simulated second the ground truth
 is recorded together with the fraction of the targets inside the area that
-some camera sees (line of sight, range and cone, with the cameras pointed by
-the ``camera.boresight`` policy at what the ground station knows: README,
-"Camera model"), and the caller hears of the progress (:class:`DemoProgress`:
+some camera sees (line of sight, range and cone: README, "Camera model").
+With ``camera.gimbal.model: slew`` (the default) each camera looks along the
+boresight its SITL gimbal has reached under the daemon's pointing commands
+(:mod:`sitl.gimbal`, :mod:`gcs_planner.planning.gimbal`; straight down until
+the daemon commands it); with ``ideal`` along the ``camera.boresight``
+policy's choice from what the ground station knows at that second, at once.
+The caller hears of the progress (:class:`DemoProgress`:
 the CLI's live table or a line a simulated minute); at the end a summary and a
 plot of the paths are written.
 
@@ -35,6 +39,7 @@ from .daemon import VehicleStatus
 from ..config.runtime_config import RuntimeConfig
 from ..scenario import Scenario
 from ..planning.camera import judge_visible, point_cameras
+from .mission_record import MissionRecord
 from .runtime import build_daemon
 
 if TYPE_CHECKING:
@@ -109,6 +114,7 @@ class _Sample:
     modes: tuple[str, ...]
     aims: np.ndarray  # (a, 2) the assigned group's centroid (centroid pointing), nan when unassigned
     known_xy: np.ndarray  # (k, 2) the ground station's tracks inside the area (max-coverage pointing)
+    boresight: np.ndarray | None = None  # (a, 3) the boresights the SITL's gimbals reached (camera.gimbal.model slew)
 
 
 def _free_port() -> int:
@@ -156,6 +162,7 @@ def run_demo(
         tracks=f"udpin:127.0.0.1:{feed_port}",
         plan_out=out_dir / "plans",
         clock=lambda: sim.now_s,
+        record=MissionRecord(None),  # the simulated fleet is not the operator's: keep nothing
     )
     samples: list[_Sample] = []
     visible_list: list[float] = []  # per second with targets inside the area, as it is recorded
@@ -176,8 +183,9 @@ def run_demo(
                     aims[sysids.index(a.vehicle_id)] = centroid[a.group_id]
         known = daemon.table.tracks(sim.now_s).positions_m
         known = known[scenario.area.contains(known)]
+        reached = _reached_boresights(sim) if scenario.camera.gimbal.model == "slew" else None
         sample = _Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes,
-                         aims=aims, known_xy=known)
+                         aims=aims, known_xy=known, boresight=reached)
         samples.append(sample)
         v = _sample_visible(sample, scenario, los)
         if v is not None:
@@ -242,15 +250,26 @@ def run_demo(
     return result
 
 
+def _reached_boresights(sim: object) -> np.ndarray:
+    """(a, 3) ENU boresights the SITL's gimbal devices have reached now, one per aircraft (:mod:`sitl.gimbal`)."""
+    psi = sim.state.psi_rad  # type: ignore[attr-defined]
+    return np.array([srv.gimbal.boresight(90.0 - float(np.degrees(psi[i])))  # heading: clockwise from north
+                     for i, srv in enumerate(sim.servers)])  # type: ignore[attr-defined]
+
+
 def _sample_visible(s: _Sample, scenario: Scenario, los: LineOfSight) -> float | None:
-    """One second's visible fraction (None: no target inside the area), pointed and judged
-    as the Monte Carlo does (:func:`point_cameras`, :func:`judge_visible`)."""
+    """One second's visible fraction (None: no target inside the area), judged as the Monte Carlo
+    judges (:func:`judge_visible`) with the boresights the gimbals reached, or (``camera.gimbal.model:
+    ideal``, no reached boresights) pointed at once as the Monte Carlo's ideal (:func:`point_cameras`)."""
     inside = scenario.area.contains(s.targets_xy)
     if not inside.any():
         return None
-    # the ground station's picture: its tracks inside the area, and the plan's centroid of each
-    # vehicle's group (NaN: unassigned, looks straight down)
-    bore = point_cameras(s.uav_xyz, scenario.camera, los=los, area=scenario.area, picture_xy=s.known_xy, aims_xy=s.aims)
+    if s.boresight is not None:
+        bore = s.boresight
+    else:
+        # the ground station's picture: its tracks inside the area, and the plan's centroid of each
+        # vehicle's group (NaN: unassigned, looks straight down)
+        bore = point_cameras(s.uav_xyz, scenario.camera, los=los, area=scenario.area, picture_xy=s.known_xy, aims_xy=s.aims)
     return float(judge_visible(los, s.uav_xyz, bore, s.targets_xy[inside], scenario.camera).mean())
 
 

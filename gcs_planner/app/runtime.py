@@ -22,12 +22,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .daemon import Daemon, DaemonOptions
+from .mission_record import MissionRecord, default_record_path
 from ..errors import GcsPlannerError, InputError, LinkError
 from ..mavlink.fleet import Fleet
 from ..mavlink.link import Link, PymavlinkLink
 from ..mavlink.mission_protocol import RetryPolicy
 from ..mavlink.signing import SignatureVerifier, SigningPolicy, load_key
 from ..mavlink.tlog import TlogWriter
+from ..planning.radius import RadiusLoop
 from ..model import Plan
 from ..config.runtime_config import RuntimeConfig
 from ..scenario import Scenario
@@ -160,6 +162,7 @@ def build_daemon(
     clock: Callable[[], float] = time.monotonic,
     protocol_clock: Callable[[], float] = time.monotonic,
     wallclock: Callable[[], float] = time.time,
+    record: MissionRecord | None = None,
 ) -> Daemon:
     """A daemon over ``connect`` (connection strings) and/or ready ``links``.
 
@@ -169,6 +172,10 @@ def build_daemon(
 
     ``clock`` is the daemon's clock (:func:`make_clock`); a :class:`FeedClock`
     is also handed to the track ingest, which advances it with every record.
+
+    ``record``: what this ground station uploaded; by default the file
+    ``daemon.mission_record`` (:func:`~gcs_planner.app.mission_record.default_record_path`
+    when the config does not say), read now.
 
     Raises
     ------
@@ -221,7 +228,13 @@ def build_daemon(
         circle_tolerance_m=d.circle_tolerance_m,
         policy=RetryPolicy(timeout_s=d.upload_timeout_s, retries=d.upload_retries),
         upload_attempts=d.upload_attempts,
+        take_over=d.take_over,
+        radius_loop=RadiusLoop(enabled=d.radius_correction),
+        point_cameras=d.point_cameras,
     )
+    if record is None:
+        record = MissionRecord(Path(d.mission_record) if d.mission_record else default_record_path(), wallclock=wallclock)
+        _log.debug("mission record %s: %d aircraft", record.path, len(record.aircraft))
     out = Path(plan_out) if plan_out else None
     return Daemon(
         scenario,
@@ -233,4 +246,5 @@ def build_daemon(
         protocol_clock=protocol_clock,
         plan_out=out,
         plan_writer=write_plan_json(scenario) if out else None,
+        record=record,
     )

@@ -1,7 +1,8 @@
 """Terminal output of the running ground station (part of the CLI layer).
 
 On a terminal: a live rich table per vehicle (link, mode, position, assigned
-group, distance to its circle, last upload) and the current plan warnings
+group, distance to its circle, last upload, how its camera is commanded and
+where its mount points) and the current plan warnings
 under it, with log lines scrolling above it.
 Otherwise: plain log lines on stderr, or JSON lines with ``--json-log`` (one
 object per line: ``t``, ``level``, ``logger``, ``message`` and the event's
@@ -112,8 +113,8 @@ def status_table(
         One more line under everything (``demo``: simulated time, visible fraction).
     """
     table = Table(title=f"{title}: {len(rows)} vehicle(s), {tracks} tracks, {plans} plan(s)", title_justify="left")
-    for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload"):
-        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group") else "right")
+    for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload", "camera"):
+        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group", "camera") else "right")
     for r in rows:
         state = "LOST" if r.lost else ("armed" if r.armed else "disarmed")
         if not r.planned:
@@ -121,7 +122,7 @@ def status_table(
         pos = nums(r.position_m) if r.position_m else "no fix"
         dist = num(r.circle_distance_m, "+.0f") if r.circle_distance_m is not None else "-"
         group = "-" if r.group is None else group_label(r.group)
-        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, group, dist, r.last_upload or "-")
+        table.add_row(str(r.sysid), str(r.link), r.flavour, r.mode, state, pos, group, dist, r.last_upload or "-", r.camera or "-")
     parts: list[RenderableType] = [table]
     if warnings:
         lines = Text(f"{len(warnings)} plan warning(s):", style="bold yellow")

@@ -53,7 +53,7 @@ from typing_extensions import TypedDict, is_typeddict  # pydantic needs typing_e
 from ..errors import ConfigError, ConfigProblem, GcsPlannerError, InputError
 from ..mavlink.signing import load_key
 from ..geo import geodetic_to_enu, heading_deg_to_course_rad
-from ..model import Airframe, Area, Building, Camera, Geofence, Origin, Tracks, VehicleState
+from ..model import Airframe, Area, Building, Camera, Geofence, Gimbal, Origin, Tracks, VehicleState
 from ..settings import (
     AssignmentSettings,
     DaemonSettings,
@@ -202,11 +202,47 @@ class CityModel(_Section):
 _Airframe = _settings(
     Airframe, speed_min_m_s=PositiveReal, speed_max_m_s=PositiveReal, turn_radius_min_m=PositiveReal, altitude_m=PositiveReal
 )
+
+
+def _gimbal_limits(g: Gimbal) -> Gimbal:
+    """Cross-field checks of ``camera.gimbal``, each naming its key."""
+    if g.pitch_max_deg <= g.pitch_min_deg:
+        raise _CrossFieldError(
+            "camera.gimbal.pitch_max_deg", f"{g.pitch_max_deg:g} must exceed camera.gimbal.pitch_min_deg ({g.pitch_min_deg:g})"
+        )
+    if (g.yaw_min_deg is None) != (g.yaw_max_deg is None):
+        given, missing = ("yaw_min_deg", "yaw_max_deg") if g.yaw_max_deg is None else ("yaw_max_deg", "yaw_min_deg")
+        raise _CrossFieldError(
+            f"camera.gimbal.{missing}", f"is not set while camera.gimbal.{given} is: give both yaw limits, or neither (null: unlimited yaw)"
+        )
+    if g.yaw_limited and g.yaw_max_deg <= g.yaw_min_deg:  # type: ignore[operator]
+        raise _CrossFieldError(
+            "camera.gimbal.yaw_max_deg", f"{g.yaw_max_deg:g} must exceed camera.gimbal.yaw_min_deg ({g.yaw_min_deg:g})"
+        )
+    return g
+
+
+_Angle90 = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-90, le=90)]
+_Angle180 = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-180, le=180)]
+_Gimbal = Annotated[
+    _settings(
+        Gimbal,
+        model=Literal["slew", "ideal"],
+        pitch_min_deg=_Angle90,
+        pitch_max_deg=_Angle90,
+        yaw_min_deg=_Angle180 | None,
+        yaw_max_deg=_Angle180 | None,
+        slew_rate_deg_s=PositiveReal,
+        command_rate_hz=Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=100)],
+    ),
+    AfterValidator(_gimbal_limits),
+]
 _Camera = _settings(
     Camera,
     fov_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)],
     range_max_m=PositiveReal,
     boresight=Literal["centroid", "max_coverage"],
+    gimbal=_Gimbal,
 )
 
 
@@ -391,6 +427,10 @@ _Daemon = _settings(
     upload_timeout_s=PositiveReal,
     upload_retries=Annotated[int, Field(strict=True, ge=0, le=50)],
     upload_attempts=Annotated[int, Field(strict=True, ge=1, le=50)],
+    take_over=StrictBool,
+    radius_correction=StrictBool,
+    point_cameras=StrictBool,
+    mission_record=Annotated[str, Field(strict=True, min_length=1)] | None,
 )
 _Sitl = Annotated[SitlModel, AfterValidator(settings_from_model)]
 
@@ -838,9 +878,17 @@ def _build(
             require_signing=cfg.link.require_signing,
         ),
         tracks=cfg.tracks,
-        daemon=cfg.daemon,
+        daemon=_daemon_settings(cfg.daemon, base_dir),
     )
     return Config(scenario=scenario, runtime=runtime)
+
+
+def _daemon_settings(d: DaemonSettings, base_dir: Path) -> DaemonSettings:
+    """``daemon:``, its ``mission_record`` (``~`` expanded) resolved against the config's folder."""
+    if d.mission_record is None:
+        return d
+    path = Path(d.mission_record).expanduser()
+    return dataclasses.replace(d, mission_record=str(path if path.is_absolute() else base_dir / path))
 
 
 def _geofence(cfg: ConfigModel, area: Area, add: Any) -> Geofence | None:

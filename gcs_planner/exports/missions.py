@@ -6,12 +6,17 @@ An edge module: it writes files.  Inputs are each vehicle's mission items
 * ``.plan``: QGroundControl's JSON plan (``fileType: "Plan"``, mission
   ``version 2``), one per vehicle.  Items are ``SimpleItem`` with
   ``params = [p1, p2, p3, p4, lat_deg, lon_deg, alt_m]`` and the float frames
-  (``MAV_FRAME_GLOBAL_RELATIVE_ALT`` for the ``_INT`` one, by
-  :data:`~gcs_planner.mav_enums.FLOAT_FRAME_OF`); an ArduPilot home
-  item becomes ``plannedHomePosition`` instead of an item.
+  (``MAV_FRAME_GLOBAL`` for ``MAV_FRAME_GLOBAL_INT``,
+  ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` for its ``_INT`` twin, by
+  :data:`~gcs_planner.mav_enums.FLOAT_FRAME_OF`); ``AltitudeMode`` says the
+  same as the frame in QGroundControl's terms (2 absolute, above mean sea
+  level; 1 relative to home; 4 above terrain) and ``Altitude`` is ``alt_m`` in
+  that sense; ``globalPlanAltitudeMode`` 0 (mixed: each item has its own).  An
+  ArduPilot home item becomes ``plannedHomePosition`` instead of an item.
 * ``.waypoints``: ``QGC WPL 110``, tab-separated ``seq current frame command
   p1 p2 p3 p4 lat lon alt autocontinue``, what MAVProxy's ``wp load`` and
-  Mission Planner read; items as built (ArduPilot's item 0 is home).
+  Mission Planner read; items as built (ArduPilot's item 0 is home), the frame
+  column the float frame (0: ``alt`` above mean sea level, 3: above home).
 """
 
 from __future__ import annotations
@@ -28,11 +33,18 @@ from ..mav_enums import (
     MAV_AUTOPILOT_PX4,
     FLOAT_FRAME_OF,
     MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
     MAV_TYPE_FIXED_WING,
 )
 from ..model import Origin
 from ..planning.missions import Flavour, MissionItem
 
+
+
+# QGroundControl's AltMode (QGroundControlQmlGlobal): 0 mixed, 1 relative, 2 absolute, 4 terrain frame
+_QGC_ALT_MODE_MIXED = 0
+_QGC_ALT_MODE = {MAV_FRAME_GLOBAL: 2, MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, MAV_FRAME_GLOBAL_TERRAIN_ALT: 4}
 
 
 def _float_frame(frame: int) -> int:
@@ -80,7 +92,7 @@ def qgc_plan_document(
                 "autoContinue": bool(it.autocontinue),
                 "doJumpId": n,
                 "Altitude": it.z,
-                "AltitudeMode": 1,
+                "AltitudeMode": _QGC_ALT_MODE.get(_float_frame(it.frame), 1),  # 1 (QGC's default) for MAV_FRAME_MISSION
                 "AMSLAltAboveTerrain": None,
             }
         )
@@ -96,6 +108,7 @@ def qgc_plan_document(
             "vehicleType": MAV_TYPE_FIXED_WING,
             "cruiseSpeed": float(cruise_speed_m_s),
             "hoverSpeed": 5.0,
+            "globalPlanAltitudeMode": _QGC_ALT_MODE_MIXED,
             "plannedHomePosition": home,
             "items": out_items,
         },

@@ -68,6 +68,7 @@ def plan_to_json(plan: Plan, scenario: Scenario) -> dict[str, Any]:
                 "center_m": [round(float(c.center_m[0]), 3), round(float(c.center_m[1]), 3)],
                 "radius_m": float(c.radius_m),
                 "altitude_m": float(c.altitude_m),
+                "altitude_amsl_m": float(scenario.origin.alt_m + c.altitude_m),  # what the missions upload (frame 5)
                 "direction": c.direction,
                 "visibility": round(float(c.visibility), 6),
                 "visibility_centroid": round(float(c.visibility_centroid), 6),

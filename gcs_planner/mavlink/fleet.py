@@ -47,6 +47,12 @@ _TELEMETRY = (  # (message id, rate Hz)
 _NOT_VEHICLES = frozenset({M.MAV_TYPE_GCS, M.MAV_TYPE_GIMBAL, M.MAV_TYPE_ADSB, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_CAMERA})
 
 
+def _signed_frame(msg: MavMessage) -> bool:
+    """Whether a message came in a MAVLink 2 frame flagged as signed (valid or not)."""
+    buf = msg.get_msgbuf()
+    return len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & 0x01)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FleetEvent:
     kind: EventKind
@@ -264,6 +270,9 @@ class Fleet:
                       extra={"fields": {"event": "discovered", "sysid": sysid, "link": link_index,
                                         "autopilot": rec.telemetry.flavour, "mav_type": int(msg.type)}})
             events.append(FleetEvent(kind="discovered", sysid=sysid))
+            if _signed_frame(msg) and getattr(self.links[link_index], "signing", None) is None:
+                _log.warning("sys %d signs its messages (MAVLink 2 signing) and this ground station has no key "
+                             "(link.signing_key): it will ignore our commands and mission uploads", sysid)
             self._setup(rec, now_s)
             return events
         if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != rec.telemetry.compid and msg.autopilot == M.MAV_AUTOPILOT_INVALID:
@@ -277,7 +286,7 @@ class Fleet:
             self._setup(rec, now_s)
         if rec.lost and msg.get_type() == "HEARTBEAT":
             rec.lost = False
-            _log.info("sys %d recovered", sysid)
+            _log.info("sys %d recovered", sysid, extra={"fields": {"event": "recovered", "sysid": sysid}})
             events.append(FleetEvent(kind="recovered", sysid=sysid))
             self._setup(rec, now_s)
         if msg.get_type() == "UNKNOWN_410" and now_s - rec.last_event_log_s > 30.0:
@@ -331,7 +340,8 @@ class Fleet:
         for rec in self.vehicles.values():
             if not rec.lost and now_s - rec.telemetry.last_heartbeat_s > self.heartbeat_timeout_s:
                 rec.lost = True
-                _log.warning("sys %d lost: no heartbeat for %.0f s", rec.sysid, now_s - rec.telemetry.last_heartbeat_s)
+                _log.warning("sys %d lost: no heartbeat for %.0f s", rec.sysid, now_s - rec.telemetry.last_heartbeat_s,
+                             extra={"fields": {"event": "lost", "sysid": rec.sysid}})
                 events.append(FleetEvent(kind="lost", sysid=rec.sysid))
             for m in [*rec.machines, rec.job]:
                 if m is not None and not m.done:

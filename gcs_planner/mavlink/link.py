@@ -444,6 +444,7 @@ class PymavlinkLink:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.connection = connection
+        self.source_component = source_component
         self.stats = LinkStats()
         self.signing: LinkSigning | None = None
         scheme, _, rest = connection.partition(":")
@@ -624,6 +625,7 @@ class MemoryLink:
 
     def __init__(self, *, source_system: int, source_component: int, inbox: _Pipe, outbox: _Pipe) -> None:
         self.mav = _codec(source_system, source_component)
+        self.source_component = source_component
         self._parser = _codec(source_system, source_component)
         self._inbox = inbox
         self._outbox = outbox

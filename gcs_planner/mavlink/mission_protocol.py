@@ -572,29 +572,53 @@ def same_mission(
     *,
     skip_home: bool,
     xy_tolerance: int = 1,
-    z_tolerance_m: float = 0.01,
+    z_tolerance_m: float = 0.02,
     param_tolerance: float = 1e-3,
 ) -> bool:
-    """Whether a downloaded mission is the planned one.
+    """Whether a downloaded mission is the planned one, on what survives an autopilot's round trip.
 
-    Frames compare by their INT equivalent (ArduPlane reports 3 for 6); item 0
-    is skipped when ``skip_home`` (ArduPilot replaces it with home); ``current``
-    is ignored (the vehicle sets it).
+    Measured with ArduPlane 4.8 and PX4 1.16 SITL (README, "Mission record"):
+    frames compare by their INT equivalent (ArduPlane reports 3 for 6 and 0
+    for 5), and not at all where either is not a global frame (ArduPlane
+    reports a ``MAV_FRAME_MISSION`` command in frame 0); ``x``/``y`` of a
+    global frame within ``xy_tolerance`` (degE7), of any other frame also
+    within float32 rounding (PX4 keeps them as float parameters 5/6);
+    altitudes within ``z_tolerance_m`` (ArduPilot keeps whole centimetres,
+    truncated: 664.123 m comes back as 664.12 m); parameters within
+    ``param_tolerance`` relative, NaN equal to NaN; item 0 is skipped when
+    ``skip_home`` (ArduPilot replaces it with home); ``current`` is ignored
+    (the vehicle sets it).
     """
     start = 1 if skip_home else 0
     if len(planned) != len(downloaded):
         return False
-    for a, b in zip(planned[start:], downloaded[start:], strict=True):
-        fa, fb = INT_FRAME_OF.get(a.frame, a.frame), INT_FRAME_OF.get(b.frame, b.frame)
-        if (fa, a.command, a.autocontinue) != (fb, b.command, b.autocontinue):
+    return all(_same_item(a, b, xy_tolerance, z_tolerance_m, param_tolerance)
+               for a, b in zip(planned[start:], downloaded[start:], strict=True))
+
+
+_FLOAT32_EPS = 2.0**-23  # float32 rounding, relative (twice the unit roundoff)
+
+
+def _same_item(a: MissionItemLike, b: MissionItemLike, xy_tolerance: int, z_tolerance_m: float, param_tolerance: float) -> bool:
+    if (a.command, a.autocontinue) != (b.command, b.autocontinue):
+        return False
+    fa, fb = INT_FRAME_OF.get(a.frame, a.frame), INT_FRAME_OF.get(b.frame, b.frame)
+    both_global = fa in _GLOBAL_INT_FRAMES and fb in _GLOBAL_INT_FRAMES
+    if both_global and fa != fb:
+        return False
+    for pa, pb in ((a.x, b.x), (a.y, b.y)):
+        if abs(pa - pb) > xy_tolerance + (0.0 if both_global else abs(pa) * _FLOAT32_EPS):
             return False
-        if abs(a.x - b.x) > xy_tolerance or abs(a.y - b.y) > xy_tolerance or abs(a.z - b.z) > z_tolerance_m:
+    if not abs(a.z - b.z) <= z_tolerance_m + abs(a.z) * _FLOAT32_EPS:
+        return False
+    for p in ("param1", "param2", "param3", "param4"):
+        pa, pb = getattr(a, p), getattr(b, p)
+        if not (pa == pb or abs(pa - pb) <= param_tolerance * max(1.0, abs(pa)) or (math.isnan(pa) and math.isnan(pb))):
             return False
-        for p in ("param1", "param2", "param3", "param4"):
-            pa, pb = getattr(a, p), getattr(b, p)
-            if not (pa == pb or abs(pa - pb) <= param_tolerance * max(1.0, abs(pa))):
-                return False
     return True
+
+
+_GLOBAL_INT_FRAMES = frozenset(INT_FRAME_OF.values())
 
 
 def run(

@@ -136,6 +136,7 @@ class Telemetry:
     reboots: int
     last_heartbeat_s: float
     last_message_s: float
+    mode_changes: int = 0  # HEARTBEATs whose custom_mode differed from the one before (since discovery)
 
 
 @dataclass(slots=True)
@@ -165,6 +166,7 @@ class VehicleState:
     mission_total: int = 0
     boot_ms: int = 0
     reboots: int = 0
+    mode_changes: int = 0
     last_heartbeat_s: float = -math.inf
     last_message_s: float = -math.inf
     statustexts: list[str] = field(default_factory=list)
@@ -215,6 +217,7 @@ class VehicleState:
             reboots=self.reboots,
             last_heartbeat_s=self.last_heartbeat_s,
             last_message_s=self.last_message_s,
+            mode_changes=self.mode_changes,
         )
 
 
@@ -223,6 +226,8 @@ def _on_heartbeat(v: VehicleState, msg: MavMessage, now_s: float) -> bool:
     v.autopilot = int(msg.autopilot)
     v.vehicle_type = int(msg.type)
     v.base_mode = int(msg.base_mode)
+    if int(msg.custom_mode) != v.custom_mode and v.last_heartbeat_s > -math.inf:
+        v.mode_changes += 1  # autopilots drop a DO_CHANGE_SPEED demand on every mode change (README "Phase keeping")
     v.custom_mode = int(msg.custom_mode)
     v.system_status = int(msg.system_status)
     v.last_heartbeat_s = now_s

@@ -21,6 +21,7 @@ __all__ = [
     "boresight_max_coverage",
     "boresight_towards",
     "camera_visible",
+    "ground_aim",
     "in_camera_cone",
     "judge_visible",
     "point_cameras",
@@ -49,6 +50,17 @@ def _check_points(name: str, arr: np.ndarray) -> np.ndarray:
         raise InputError(f"{name} has non-finite (NaN or infinite) coordinates in rows {bad[:5].tolist()}")
     return a
 
+
+
+def _unit_boresights(boresight: np.ndarray, uav: np.ndarray) -> np.ndarray:
+    """``boresight`` checked against ``uav``'s (a, 3) shape and normalised; InputError for a zero vector."""
+    bore = _check_points("boresight", boresight)
+    if bore.shape != uav.shape:
+        raise InputError(f"boresight {bore.shape} must match uav_xyz {uav.shape}")
+    norm = np.linalg.norm(bore, axis=1)
+    if (norm == 0).any():
+        raise InputError("a boresight vector has zero length")
+    return bore / norm[:, None]
 
 def camera_visible(
     los: LineOfSight | LosFn,
@@ -91,15 +103,7 @@ def camera_visible(
     """
     uav = _check_points("uav_xyz", uav_xyz)
     tgt = _check_points("targets_xyz", targets_xyz)
-    bore = None
-    if boresight is not None:
-        bore = _check_points("boresight", boresight)
-        if bore.shape != uav.shape:
-            raise InputError(f"boresight {bore.shape} must match uav_xyz {uav.shape}")
-        norm = np.linalg.norm(bore, axis=1)
-        if (norm == 0).any():
-            raise InputError("a boresight vector has zero length")
-        bore = bore / norm[:, None]
+    bore = None if boresight is None else _unit_boresights(boresight, uav)
     ok = in_camera_cone(uav, bore, tgt, camera)
     if ok.any():
         if isinstance(los, LineOfSight):
@@ -399,3 +403,31 @@ def _joint_coverage(
         if new_union >= union:
             axes[i], held[i], union = axis, mine, new_union
     return axes
+
+
+def ground_aim(uav_xyz: np.ndarray, boresight: np.ndarray, *, max_distance_m: float) -> np.ndarray:
+    """Where each boresight meets the ground (z = 0): the aim point of a region-of-interest command.
+
+    Parameters
+    ----------
+    uav_xyz : (a, 3) float, ENU m
+    boresight : (a, 3) float
+        Directions (normalised here).
+    max_distance_m : float, m
+        A boresight at or above the horizon, or one meeting the ground farther
+        than this horizontally, aims at the point this far along its azimuth
+        (straight below when it has none).
+
+    Returns
+    -------
+    (a, 2) float, ENU m
+    """
+    uav = _check_points("uav_xyz", uav_xyz)
+    b = _unit_boresights(boresight, uav)
+    horiz = np.hypot(b[:, 0], b[:, 1])
+    down = b[:, 2] < -1e-9
+    reach = np.full(len(uav), float(max_distance_m))
+    reach[down] = np.minimum(uav[down, 2] * horiz[down] / -b[down, 2], max_distance_m)
+    reach = np.maximum(reach, 0.0)
+    unit = np.divide(b[:, :2], horiz[:, None], out=np.zeros((len(uav), 2)), where=horiz[:, None] > 1e-12)
+    return uav[:, :2] + unit * reach[:, None]

@@ -11,11 +11,20 @@ One vehicle's mission is
    in whole metres rounded up (ArduPilot stores it as a 16-bit integer);
 4. (PX4 only) a landing sequence after the loiter, never flown because the
    loiter never ends, but required by PX4's ``MIS_TKO_LAND_REQ = 2``:
-   ``MAV_CMD_DO_LAND_START``, an approach waypoint, ``MAV_CMD_NAV_LAND``.
+   ``MAV_CMD_DO_LAND_START`` (in ``MAV_FRAME_MISSION``: PX4 refuses it in a global
+   frame), an approach waypoint, ``MAV_CMD_NAV_LAND``.
 
-Navigation items use ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``: ``x``/``y`` are
+Altitudes mean what the config says: metres above the origin.  The transition
+waypoints and the loiter use ``MAV_FRAME_GLOBAL_INT`` (absolute): ``z`` is
+``origin.alt_m + altitude`` above mean sea level, so every aircraft flies the planned
+height whatever the elevation of its home (a frame relative to home would put an
+aircraft whose home is 40 m above the origin 40 m too high).  ``x``/``y`` are
 latitude/longitude in degrees x 1e7 (through :func:`gcs_planner.geo.enu_to_geodetic`
-about the origin, longitude wrapped to ``[-180, 180)``), ``z`` metres above home.
+about the origin, longitude wrapped to ``[-180, 180)``).  ArduPilot and PX4 both take
+frame 5 for every navigation command (ArduPlane downloads it as frame 0).  PX4's
+landing sequence stays in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``: its altitudes are
+above home by the config (``Landing.approach_alt_m``), and the touchdown (``z`` 0) is
+on the ground at home's elevation, the only ground height the ground station knows.
 
 Waypoint spacing rule (:func:`waypoint_positions`).  ArduPlane's L1
 controller steers towards a point ``L1 = NAVL1_PERIOD * NAVL1_DAMPING * v / pi``
@@ -64,7 +73,9 @@ from ..mav_enums import (
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
 )
 from ..model import CircleLike, MissionItem, Origin, Transition
 from .dubins import path_poses
@@ -258,9 +269,10 @@ def build_mission(
     transition : Transition
         The path onto the circle (its states give the start and speed).
     circle : CircleLike
-        ``center_m``, ``radius_m``, ``altitude_m`` (above home), ``direction``.
+        ``center_m``, ``radius_m``, ``altitude_m`` (m above the origin), ``direction``.
     origin : Origin
-        The ENU origin, for latitude and longitude.
+        The ENU origin, for latitude and longitude; ``origin.alt_m`` (m above mean
+        sea level) is added to the circle's altitude for the absolute frame.
     flavour : "ardupilot" or "px4"
     landing : Landing, optional
         PX4 only: the landing sequence's points; default :class:`Landing()`
@@ -297,22 +309,26 @@ def build_mission(
     xs, ys = to_degE7(lat, lon)
 
     rel = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    amsl = MAV_FRAME_GLOBAL_INT
+    alt_amsl = float(origin.alt_m) + alt  # flown at this height above mean sea level, whatever home's elevation
     items: list[dict[str, Any]] = []
     if flavour == "ardupilot":
         hx, hy = to_degE7(np.array([origin.lat_deg]), np.array([origin.lon_deg]))
         items.append(dict(frame=MAV_FRAME_GLOBAL, command=MAV_CMD_NAV_WAYPOINT, x=int(hx[0]), y=int(hy[0]), z=float(origin.alt_m)))
     for i in range(len(wps)):
         items.append(
-            dict(frame=rel, command=MAV_CMD_NAV_WAYPOINT, param2=float(settings.acceptance_radius_m), x=int(xs[i]), y=int(ys[i]), z=alt)
+            dict(frame=amsl, command=MAV_CMD_NAV_WAYPOINT, param2=float(settings.acceptance_radius_m), x=int(xs[i]), y=int(ys[i]), z=alt_amsl)
         )
     k = len(wps)
     # ArduPilot keeps NAV_LOITER_UNLIM's radius as a 16-bit integer: send a whole number
     # of metres, rounded up so the commanded circle is never tighter than planned
     whole = float(math.ceil(radius - 1e-9))
     signed_radius = whole if circle.direction == "cw" else -whole
-    items.append(dict(frame=rel, command=MAV_CMD_NAV_LOITER_UNLIM, param3=signed_radius, x=int(xs[k]), y=int(ys[k]), z=alt))
+    items.append(dict(frame=amsl, command=MAV_CMD_NAV_LOITER_UNLIM, param3=signed_radius, x=int(xs[k]), y=int(ys[k]), z=alt_amsl))
     if flavour == "px4":
-        items.append(dict(frame=rel, command=MAV_CMD_DO_LAND_START, x=int(xs[k + 1]), y=int(ys[k + 1]), z=0.0))
+        # PX4 takes DO_LAND_START only in MAV_FRAME_MISSION (in a global frame it answers
+        # MAV_MISSION_UNSUPPORTED) and keeps params 5-7 as float32 there: no position
+        items.append(dict(frame=MAV_FRAME_MISSION, command=MAV_CMD_DO_LAND_START, x=0, y=0, z=0.0))
         items.append(dict(frame=rel, command=MAV_CMD_NAV_WAYPOINT, x=int(xs[k + 2]), y=int(ys[k + 2]), z=float(land.approach_alt_m)))
         items.append(dict(frame=rel, command=MAV_CMD_NAV_LAND, x=int(xs[k + 3]), y=int(ys[k + 3]), z=0.0))
     return tuple(MissionItem(seq=i, **fields) for i, fields in enumerate(items))

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..mav_enums import MAV_CMD_NAV_WAYPOINT
+from ..mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
 from ..model import Grouping, Plan, Tracks, VehicleState
 from ..scenario import Scenario
 from .assign import assign_groups
@@ -343,7 +343,9 @@ def _fence_mission(
     for pr in problems:
         warnings.append(pr.message)
     bad = {pr.seq for pr in problems}
-    fatal = any(pr.kind != "item" or items[pr.seq].command != MAV_CMD_NAV_WAYPOINT for pr in problems)
+    # only transition waypoints may be dropped: not PX4's landing approach after the loiter
+    loiter_seq = next((it.seq for it in items if it.command == MAV_CMD_NAV_LOITER_UNLIM), len(items))
+    fatal = any(pr.kind != "item" or items[pr.seq].command != MAV_CMD_NAV_WAYPOINT or pr.seq > loiter_seq for pr in problems)
     if fatal or scenario.planner.fence.action == "refuse":
         return None
     kept = [it for it in items if it.seq not in bad]

@@ -3,6 +3,7 @@
     gcs-planner montecarlo [CONFIG] --maps 100 --minutes 10 --seed 1 [--workers N]
                            [--scheduler tcp://HOST:8786] [--out DIR] [--quiet]
                            [--guidance mission|tree] [--buildings N] [--fov DEG]
+                           [--gimbal slew|ideal]
 
 Writes (``DIR`` defaults to ``./montecarlo-out``) ``DIR/summary.json``, ``DIR/figure8.png`` and ``DIR/maps/map-NNN.{npz,json}``
 (plus ``.png`` snapshots of the first maps).
@@ -60,6 +61,9 @@ def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="mission: fly the uploaded missions in AUTO (default); tree: the paper's tree law every dt")
     p.add_argument("--buildings", type=bounded_int(0), default=None, help="buildings per random city (default: the config's, else 40)")
     p.add_argument("--fov", type=bounded_float(0.0, 180.0), default=None, help="camera fov_deg, in (0, 180] (default: the config's)")
+    p.add_argument("--gimbal", choices=("slew", "ideal"), default=None,
+                   help="judge with the boresight the commanded gimbal reaches (slew) or the pointing's choice at once "
+                   "(ideal); default: the config's camera.gimbal.model (slew)")
     p.add_argument("--evasion-trigger", choices=("nadir", "camera"), default="nadir",
                    help="what makes evasive targets flee: the SITL's nadir camera (default) or the cameras as pointed")
     p.add_argument("--snapshots", type=bounded_int(0), default=3, help="maps with a PNG snapshot (default 3)")
@@ -91,7 +95,8 @@ def _config_record(path: Path, scenario: Scenario, settings: MonteCarloSettings)
         "path": str(path),
         "name": scenario.name,
         "area": {"x_m": [scenario.area.x_min_m, scenario.area.x_max_m], "y_m": [scenario.area.y_min_m, scenario.area.y_max_m]},
-        "camera": {"fov_deg": scenario.camera.fov_deg, "range_max_m": scenario.camera.range_max_m, "boresight": scenario.camera.boresight},
+        "camera": {"fov_deg": scenario.camera.fov_deg, "range_max_m": scenario.camera.range_max_m, "boresight": scenario.camera.boresight,
+                   "gimbal": asdict(scenario.camera.gimbal)},
         "airframe": asdict(scenario.airframe),
         "vehicles": len(scenario.vehicles),
         "planner": {
@@ -155,7 +160,7 @@ def run_to_directory(
                            extra={"guidance": settings.guidance, "stages": list(STAGES)})
     write_summary(out, doc)
     plot_figure8(summary, out / "figure8.png", title=f"{len(results)} maps, guidance {settings.guidance}, "
-                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg")
+                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg, gimbal {scenario.camera.gimbal.model}")
     return doc
 
 
@@ -171,6 +176,9 @@ def run_montecarlo(args: argparse.Namespace) -> int:
             if not 0 < args.fov <= 180:
                 raise GcsPlannerError(f"--fov {args.fov:g}: must be in (0, 180]")
             scenario = replace(scenario, camera=replace(scenario.camera, fov_deg=args.fov))
+        if getattr(args, "gimbal", None) is not None:
+            cam = scenario.camera
+            scenario = replace(scenario, camera=replace(cam, gimbal=replace(cam.gimbal, model=args.gimbal)))
         settings = montecarlo_settings(args, scenario, config.runtime)
         doc = run_to_directory(scenario, settings, args.out, workers=args.workers, scheduler=args.scheduler,
                                config_path=path, quiet=args.quiet)
@@ -182,7 +190,7 @@ def run_montecarlo(args: argparse.Namespace) -> int:
         print(f"gcs-planner montecarlo: {exc}", file=sys.stderr)
         return 2
     print(
-        f"{args.maps} maps x {args.minutes:g} min ({settings.guidance}): mean {100 * doc['mean']:.1f}%, "
+        f"{args.maps} maps x {args.minutes:g} min ({settings.guidance}, gimbal {scenario.camera.gimbal.model}): mean {100 * doc['mean']:.1f}%, "
         f"3-sigma lower bound {100 * doc['lower_3sigma']:.1f}% (paper: 80% / 50%), "
         f"built-up {100 * doc['built_fraction']['mean']:.1f}%, {doc['wall_s']:.0f} s; wrote {args.out}"
     )

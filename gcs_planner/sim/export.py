@@ -2,8 +2,10 @@
 
 ``DIR/maps/map-NNN.npz``: ``t_s (T,)``, ``targets_xy_m (T, n, 2)`` float32,
 ``in_area (T, n)`` bool, ``uav_xyz_m (T, a, 3)`` float32,
-``camera_boresight (T, a, 3)`` float32 (unit vectors), ``visible (T, n)`` bool
-as the simulator judged it.  ``DIR/maps/map-NNN.json``: ``buildings``
+``camera_boresight (T, a, 3)`` float32 (unit vectors the cameras looked along:
+reached by the gimbals, or chosen with ``camera.gimbal.model: ideal``),
+``camera_command (T, a, 3)`` float32 (the boresights last commanded),
+``visible (T, n)`` bool as the simulator judged it.  ``DIR/maps/map-NNN.json``: ``buildings``
 (``footprint_m``, ``height_m``), ``area``, ``camera``, ``airframe``,
 ``targets_speed_max_m_s`` and a few more facts (``line_of_sight``, ``mean``).
 :func:`recompute_map` redoes the judgement from these two files alone.

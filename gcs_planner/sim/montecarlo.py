@@ -39,15 +39,25 @@ picks a branch towards the assigned circle and its bank angle is commanded
 (:meth:`sitl.sim.Simulation.command_roll`).  In both, the SITL limits banks to
 the minimum turn radius at the current airspeed.
 
-Cameras are pointed every second from the latest GMTI scan (the detections
-whose track ids are in the vehicle's group): ``camera.boresight: centroid`` at
-their centroid on the ground (the plan's centroid when none is detected),
+Cameras are pointed from the latest GMTI scan (the detections whose track
+ids are in the vehicle's group): ``camera.boresight: centroid`` at their
+centroid on the ground (the plan's centroid when none is detected),
 ``max_coverage`` by :func:`~gcs_planner.planning.camera.boresight_max_coverage`
 (:func:`~gcs_planner.planning.camera.point_cameras`, as the demo points them).
+With ``camera.gimbal.model: slew`` (the default) that choice is a command to
+each aircraft's gimbal, sent every ``1 / camera.gimbal.command_rate_hz`` s
+from the aircraft's position at that instant, held in between (yaw-locked, as
+the daemon sends it), and the mount turns towards it at most
+``slew_rate_deg_s`` inside its limits, in steps of 0.1 s
+(:func:`~gcs_planner.planning.gimbal.slew`; commands are sent at the first
+step at or after their instant); the cameras look along the
+boresight so reached.  With ``ideal`` the cameras look along the choice itself,
+made every second, at once and without limits (the behaviour before issue 14).
 
 The metric, judged from ground truth every second with the camera model
-(:func:`~gcs_planner.planning.camera.judge_visible`, the demo's judge too): the fraction of the
-targets inside the area that some UAV's camera sees.  It is computed on the
+(:func:`~gcs_planner.planning.camera.judge_visible`, the demo's judge too) and
+the boresights the cameras have: the fraction of the targets inside the area
+that some UAV's camera sees.  It is computed on the
 float32 values exported, so anyone can recompute it from the exports alone
 (:mod:`.export`).
 """
@@ -56,6 +66,7 @@ from __future__ import annotations
 
 __all__ = ["MapResult", "StageClock", "map_seed_sequence", "run_map"]
 
+import dataclasses
 import io
 import math
 from collections import deque
@@ -68,9 +79,9 @@ import shapely
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import GcsPlannerError
-from gcs_planner.geo import geodetic_to_enu
+from gcs_planner.geo import course_rad_to_heading_deg, geodetic_to_enu
 from gcs_planner.mavlink.link import mavlink2 as _m
-from gcs_planner.model import Area, Building, Plan, Tracks, VehicleState
+from gcs_planner.model import Area, Building, Gimbal, Plan, Tracks, VehicleState
 from gcs_planner.scenario import Scenario
 from gcs_planner.planning.city import random_buildings, sample_free_ground
 from gcs_planner.planning.missions import LoiterKey, MissionItem, loiter_changed, loiter_key
@@ -78,6 +89,9 @@ from gcs_planner.planning.phasing import SPEED_STEP_M_S, plan_speeds
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 from gcs_planner.planning.transition import build_tree, tree_decision
 from gcs_planner.planning.camera import camera_visible, judge_visible, point_cameras
+from gcs_planner.planning.gimbal import (
+    GimbalCommand, attitude_boresight, command_from_boresight, initial_attitude, slew, vectors_from_pitch_yaw,
+)
 from gcs_planner.tracks.gmti import Detection, parse_line, split_lines
 from gcs_planner.tracks.table import TrackReport, TrackTable
 from sitl.autopilot import MODES
@@ -96,6 +110,7 @@ STAGES = ("setup", "aircraft", "targets", "gmti", "planning", "camera", "judge",
 """Stages timed per map (seconds of wall time in :attr:`MapResult.timing_s`)."""
 
 _DOWN = np.array([0.0, 0.0, -1.0])
+_MOUNT_STEP_S = 0.1  # the mounts turn in steps of 0.1 s (the heading changes by under a degree in one)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -332,6 +347,45 @@ def _point_cameras(
     )
 
 
+class _Mounts:
+    """The aircraft's gimbals in the Monte Carlo (mutable): the held commands and the attitudes reached."""
+
+    def __init__(self, gimbal: Gimbal, count: int) -> None:
+        self.gimbal = gimbal
+        self.attitude = initial_attitude(count, gimbal)
+        self.held: GimbalCommand | None = None
+        self._period_s = 1.0 / gimbal.command_rate_hz
+        self._next = 0  # index of the next command instant on the grid k / command_rate_hz
+
+    def due(self, t_s: float) -> bool:
+        """Whether a command instant has come (``t_s`` at or past it)."""
+        return t_s >= self._next * self._period_s - 1e-9
+
+    def command(self, boresight: np.ndarray, heading_deg: np.ndarray, t_s: float) -> None:
+        """Send the pointing's choice as the new held command (instants skipped are not sent twice)."""
+        self.held = command_from_boresight(boresight, self.attitude, heading_deg)
+        self._next = int(math.floor(t_s / self._period_s + 1e-9)) + 1
+
+    def advance(self, dt_s: float, heading_deg: np.ndarray) -> None:
+        if self.held is not None:
+            self.attitude = slew(self.attitude, self.held, heading_deg=heading_deg, gimbal=self.gimbal, dt_s=dt_s)
+
+    def boresight(self, heading_deg: np.ndarray) -> np.ndarray:
+        """The reached boresights (a, 3), ENU unit vectors."""
+        return attitude_boresight(self.attitude, heading_deg)
+
+    def commanded(self, fallback: np.ndarray) -> np.ndarray:
+        """The held commands' boresights (a, 3) (``fallback`` before the first)."""
+        if self.held is None:
+            return fallback
+        return vectors_from_pitch_yaw(self.held.pitch_deg, self.held.yaw_deg)
+
+
+def _heading_deg(sim: Simulation) -> np.ndarray:
+    """The aircraft's headings (nose, clockwise from north), deg."""
+    return course_rad_to_heading_deg(sim.state.psi_rad)
+
+
 def _tree_rolls(sim: Simulation, scenario: Scenario, vids: list[int], tasks: dict[int, _Task], speed_m_s: np.ndarray) -> np.ndarray:
     """Bank demands of the paper's tree law towards each vehicle's circle (NaN: no task)."""
     tr = scenario.planner.transition
@@ -391,11 +445,14 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     scenario = replace(base, buildings=buildings, targets=Tracks.empty(), vehicles=vehicles, city_mesh=None, warnings=())
     ctx = PlanningContext.from_scenario(scenario)
     camera = scenario.camera
-    sim = Simulation(scenario, settings.sitl, world=False, limit_turn_radius=True)
+    # the paper's idealised loiters: flown at the planned radius (ArduPlane flies them wider with altitude)
+    sim = Simulation(scenario, replace(settings.sitl, loiter_radius_scaling=False), world=False, limit_turn_radius=True)
     vids = [v.id for v in sim.vehicles]
     index_of = {vid: i for i, vid in enumerate(vids)}
     n_air = len(vids)
     boresight = [np.tile(_DOWN, (n_air, 1))]
+    slewed = camera.gimbal.model == "slew"
+    mounts = _Mounts(camera.gimbal, n_air)
 
     def seen_now(uav_xyz: np.ndarray, tgt_xyz: np.ndarray) -> np.ndarray:
         if settings.evasion_trigger == "nadir":
@@ -430,13 +487,36 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     plans = failures = 0
     plan_ms: dict[str, float] = {}
     uav_trail: list[np.ndarray] = []
+    cmd_out = np.zeros((n_t, n_air, 3), np.float32)
+    steps_per_sub = max(0, round(1.0 / sub / sim.dt_s))
+    mount_every = max(1, round(_MOUNT_STEP_S / sim.dt_s))  # dynamics steps per mount step
+    n_steps = mounted = 0  # dynamics steps so far (the mounts' clock: n_steps * dt_s), and up to the mounts' last step
+    det_ids, det_xy = np.zeros(0, np.int64), np.zeros((0, 2))
 
     for k in range(n_t):
         now = float(k)
         if k > 0:
             for _ in range(sub):
                 stages.start("aircraft")
-                sim.advance(1.0 / sub)
+                if not slewed:
+                    sim.advance(1.0 / sub)
+                else:  # the same dynamics steps as sim.advance, the mounts slewing every _MOUNT_STEP_S
+                    for j in range(steps_per_sub):
+                        sim.step()
+                        n_steps += 1
+                        if n_steps % mount_every and j < steps_per_sub - 1:  # and always before the targets move
+                            continue
+                        heading = _heading_deg(sim)
+                        mounts.advance((n_steps - mounted) * sim.dt_s, heading)
+                        mounted = n_steps
+                        t_step = n_steps * sim.dt_s
+                        if t_step < now - 1e-9 and mounts.due(t_step):  # the instant ``now`` is the camera stage's
+                            stages.start("camera")
+                            st = sim.state
+                            uav_now = np.column_stack([st.x_m, st.y_m, st.alt_m])
+                            mounts.command(_point_cameras(scenario, ctx, uav_now, vids, tasks, det_ids, det_xy), heading, t_step)
+                            stages.start("aircraft")
+                    boresight[0] = mounts.boresight(_heading_deg(sim))
                 stages.start("targets")
                 st = sim.state
                 world.step(np.column_stack([st.x_m, st.y_m, st.alt_m]), sim.now_s, 1.0 / sub)
@@ -485,7 +565,15 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
             sim.command_roll(_tree_rolls(sim, scenario, vids, tasks, truth.airspeed_m_s))
         stages.start("camera")
         uav = truth.aircraft_xyz_m
-        bore = _point_cameras(scenario, ctx, uav, vids, tasks, det_ids, det_xy)
+        if not slewed:
+            bore = _point_cameras(scenario, ctx, uav, vids, tasks, det_ids, det_xy)
+            cmd = bore
+        else:  # judged with the attitude reached; a command sent now has not moved the mounts yet
+            heading = _heading_deg(sim)
+            if mounts.due(now):
+                mounts.command(_point_cameras(scenario, ctx, uav, vids, tasks, det_ids, det_xy), heading, now)
+            bore = mounts.boresight(heading)
+            cmd = mounts.commanded(bore)
         boresight[0] = bore
         stages.start("judge")
         xy32 = tgt.positions_m.astype(np.float32)
@@ -493,6 +581,7 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
         bore32 = bore.astype(np.float32)
         vis = judge_visible(ctx.los, uav32, bore32, xy32, camera)
         xy_out[k], uav_out[k], bore_out[k], vis_out[k] = xy32, uav32, bore32, vis
+        cmd_out[k] = cmd
         inside_out[k] = area.contains(xy32.astype(np.float64))
         if k >= n_t - 61:
             uav_trail.append(uav32[:, :2].copy())
@@ -503,7 +592,8 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
     mean = float(np.nanmean(fraction)) if np.isfinite(fraction).any() else float("nan")
     buf = io.BytesIO()
     np.savez_compressed(
-        buf, t_s=t_s, targets_xy_m=xy_out, in_area=inside_out, uav_xyz_m=uav_out, camera_boresight=bore_out, visible=vis_out
+        buf, t_s=t_s, targets_xy_m=xy_out, in_area=inside_out, uav_xyz_m=uav_out, camera_boresight=bore_out,
+        camera_command=cmd_out, visible=vis_out,
     )
     meta = _meta(scenario, settings, index, buildings, built, n_pop, mean, ctx)
     snapshot = None
@@ -528,7 +618,8 @@ def _meta(
         "guidance": settings.guidance,
         "buildings": [{"footprint_m": np.asarray(b.footprint_m, float).tolist(), "height_m": float(b.height_m)} for b in buildings],
         "area": {"x_m": [a.x_min_m, a.x_max_m], "y_m": [a.y_min_m, a.y_max_m]},
-        "camera": {"fov_deg": cam.fov_deg, "range_max_m": cam.range_max_m, "boresight": cam.boresight},
+        "camera": {"fov_deg": cam.fov_deg, "range_max_m": cam.range_max_m, "boresight": cam.boresight,
+                   "gimbal": dataclasses.asdict(cam.gimbal)},
         "airframe": {
             "speed_min_m_s": af.speed_min_m_s,
             "speed_max_m_s": af.speed_max_m_s,
@@ -541,7 +632,9 @@ def _meta(
         "line_of_sight": ctx.los.backend,
         "mean": mean,
         "metric": "per second: |visible & in_area| / |in_area|; visible = some UAV camera sees the target "
-        "(unblocked line of sight, slant range <= range_max_m, angle to boresight <= fov_deg/2), targets at z = 0",
+        "(unblocked line of sight, slant range <= range_max_m, angle to boresight <= fov_deg/2), targets at z = 0; "
+        "camera_boresight is the boresight reached (camera.gimbal.model slew) or chosen (ideal), camera_command "
+        "the one commanded",
     }
 
 
