@@ -54,7 +54,9 @@ def main() -> None:
     args = parser.parse_args()
     base = yaml.safe_load(Path("configs/paper.yaml").read_text())
     base["sitl"] = {"gmti": {"rate_hz": 1.0 / args.speedup}}
-    cfg = Path(tempfile.mkdtemp()) / "bench.yaml"
+    scratch = Path(tempfile.mkdtemp())
+    base["daemon"] = {**base.get("daemon", {}), "mission_record": str(scratch / "missions.json")}  # not the user's record
+    cfg = scratch / "bench.yaml"
     cfg.write_text(yaml.safe_dump(base))
     config = load_config(cfg)
     scenario = config.scenario

@@ -18,8 +18,11 @@ Per aircraft the record keeps the last verified upload and, while a later one
 is in progress or after it failed, that one too (an aircraft may hold either:
 ArduPilot's uploads are not atomic).  Every write re-reads the file and
 replaces only the entries of the aircraft written, through a temporary file
-renamed over the old one (atomic: a crash leaves the old record or the new
-one, never half of either), so two ground stations on one computer flying
+renamed over the old one (atomic: a crash of the process leaves the old
+record or the new one, never half of either; the file is not fsynced, which
+cost the daemon's single loop 6 ms a write, so a power cut just after an
+upload may lose that upload's entry: the aircraft's mission is then taken for
+the operator's and replaced by the plan, the safe side), so two ground stations on one computer flying
 different aircraft keep each other's entries.  A file that cannot be read
 (not JSON, not a record, a bad entry) gives one WARNING naming it and the
 record starts empty; one that cannot be written gives one WARNING per
@@ -170,15 +173,13 @@ class MissionRecord:
             return
         merged = self._read(warn=False)
         merged[sysid] = self.aircraft.get(sysid, [])
-        text = json.dumps(_encode(merged), indent=1) + "\n"
+        text = json.dumps(_encode(merged)) + "\n"  # no indent: the C encoder, about 10 times faster
         tmp: str | None = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
             with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
+                f.write(text)  # no fsync: it stalled the daemon's loop 6 ms a write; the rename is atomic
             os.replace(tmp, self.path)
             tmp = None
         except OSError as exc:
