@@ -36,6 +36,7 @@ __all__ = [
     "PX4_HOME",
     "RunningAutopilot",
     "arduplane_binary",
+    "one_aircraft_config",
     "free_udp_port",
     "px4_build",
     "running",
@@ -403,3 +404,24 @@ def running(start: object, workdir: Path) -> Iterator[RunningAutopilot]:
         yield ap
     finally:
         ap.stop()
+
+
+def one_aircraft_config(path: Path, ap: RunningAutopilot, *, name: str, extra: str = "") -> Path:
+    """Write a small config whose origin is ``ap``'s home (the aircraft starts inside the area), one aircraft, no city.
+
+    ``extra`` is appended as YAML (e.g. a ``link:`` section).
+    """
+    lat, lon, alt = ap.home
+    path.write_text(f"""\
+name: {name}
+origin: {{lat_deg: {lat}, lon_deg: {lon}, alt_m: {alt}}}
+area: {{x_m: [-600, 600], y_m: [-600, 600]}}
+city: {{buildings: []}}
+airframe: {{speed_min_m_s: 15, speed_max_m_s: 28, turn_radius_min_m: 150, altitude_m: 100}}
+camera: {{fov_deg: 120, range_max_m: 800}}
+vehicles:
+  - {{id: 1, sysid: {ap.sysid}, position_m: [0, 0], heading_deg: 0, speed_m_s: 22}}
+targets: []
+planner: {{groups: 1, regroup_period_s: 60}}
+{extra}""")
+    return path

@@ -26,7 +26,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilots import RunningAutopilot, free_udp_port, start_arduplane
+from autopilots import RunningAutopilot, free_udp_port, one_aircraft_config, start_arduplane
 
 pytestmark = [pytest.mark.autopilot, pytest.mark.integration, pytest.mark.slow]
 
@@ -39,23 +39,7 @@ FLY_TIMEOUT_S = 150.0  # wall; on a quiet machine it flies within ~10 s (57 s se
 
 
 def _config(tmp_path: Path, ap: RunningAutopilot, name: str, link: str) -> Path:
-    lat, lon, alt = ap.home
-    path = tmp_path / f"{name}.yaml"
-    path.write_text(f"""\
-name: signing-{name}
-origin: {{lat_deg: {lat}, lon_deg: {lon}, alt_m: {alt}}}
-area: {{x_m: [-600, 600], y_m: [-600, 600]}}
-city: {{buildings: []}}
-airframe: {{speed_min_m_s: 15, speed_max_m_s: 28, turn_radius_min_m: 150, altitude_m: 100}}
-camera: {{fov_deg: 120, range_max_m: 800}}
-vehicles:
-  - {{id: 1, sysid: {ap.sysid}, position_m: [0, 0], heading_deg: 0, speed_m_s: 22}}
-targets: []
-planner: {{groups: 1, regroup_period_s: 60}}
-link: {link}
-""")
-    return path
-
+    return one_aircraft_config(tmp_path / f"{name}.yaml", ap, name=f"signing-{name}", extra=f"link: {link}\n")
 
 def _records(stderr: str) -> list[dict[str, Any]]:
     return [json.loads(line) for line in stderr.splitlines() if line.startswith("{")]

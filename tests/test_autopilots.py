@@ -17,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
 
-from autopilots import RunningAutopilot
+from autopilots import RunningAutopilot, one_aircraft_config
 
 pytestmark = [pytest.mark.autopilot, pytest.mark.integration, pytest.mark.slow]
 
@@ -27,24 +27,7 @@ RUN_S = 12.0  # one status line after setup (they come every 10 s), well inside 
 
 
 def _config(tmp_path: Path, ap: RunningAutopilot) -> Path:
-    """A small config whose origin is the autopilot's home: the aircraft starts inside the area."""
-    lat, lon, alt = ap.home
-    text = f"""\
-name: autopilot-{ap.flavour}
-origin: {{lat_deg: {lat}, lon_deg: {lon}, alt_m: {alt}}}
-area: {{x_m: [-600, 600], y_m: [-600, 600]}}
-city: {{buildings: []}}
-airframe: {{speed_min_m_s: 15, speed_max_m_s: 28, turn_radius_min_m: 150, altitude_m: 100}}
-camera: {{fov_deg: 120, range_max_m: 800}}
-vehicles:
-  - {{id: 1, sysid: {ap.sysid}, position_m: [0, 0], heading_deg: 0, speed_m_s: 22}}
-targets: []
-planner: {{groups: 1, regroup_period_s: 60}}
-"""
-    path = tmp_path / f"{ap.flavour}.yaml"
-    path.write_text(text)
-    return path
-
+    return one_aircraft_config(tmp_path / f"{ap.flavour}.yaml", ap, name=f"autopilot-{ap.flavour}")
 
 def _run_ground_station(tmp_path: Path, ap: RunningAutopilot) -> tuple[list[dict[str, Any]], Path, str]:
     tlog = tmp_path / "gcs.tlog"
