@@ -277,16 +277,25 @@ def hiding_places(
     hid = _blocked(los, uav, flat, ask.reshape(s * c, a)).reshape(s, c, a)
     n_hid = hid.sum(axis=2)
     n_watch = watchers.sum(axis=1)
-    # the path test (the costly one) only for the free places that can be chosen: hidden from some watcher
-    # (from all when there is none); a place hidden from none is never a hiding place
-    ok = free & ((n_hid > 0) | (n_watch == 0)[:, None])
-    if ok.any():
-        ok[ok] = ground.clear_path(np.repeat(pos, c, axis=0)[ok.reshape(-1)], flat[ok.reshape(-1)])
-    # rank: reachable first, then hidden from more watchers, then nearer
-    score = np.where(ok, n_hid, -1).astype(float) - r / (2.0 * search_m)
-    best = np.argmax(score, axis=1)
+    # rank: hidden from more watchers, then nearer; only free places hidden from some watcher (from all
+    # when there is none) can be chosen; a place hidden from none is never a hiding place
+    can = free & ((n_hid > 0) | (n_watch == 0)[:, None])
+    score = np.where(can, n_hid - r / (2.0 * search_m), -np.inf)
+    order = np.argsort(-score, axis=1, kind="stable")
     rows = np.arange(s)
-    best_ok = ok[rows, best]
+    chosen = np.full(s, -1)
+    pending = rows[can.any(axis=1)]
+    for j in range(c):  # the path test (the costly one) per round for each target's best untried place only
+        col = order[pending, j]
+        live = np.isfinite(score[pending, col])
+        pending, col = pending[live], col[live]
+        if len(pending) == 0:
+            break
+        clear = ground.clear_path(pos[pending], cand[pending, col])
+        chosen[pending[clear]] = col[clear]
+        pending = pending[~clear]
+    best_ok = chosen >= 0
+    best = np.where(best_ok, chosen, 0)
     best_n = n_hid[rows, best]
     kind = np.where(best_ok & (best_n == n_watch), HIDDEN_ALL, np.where(best_ok & (best_n > 0), HIDDEN_SOME, RUN_AWAY))
     goals = cand[rows, best].copy()
