@@ -267,3 +267,20 @@ def test_sitl_camera_trigger_at_rest_is_the_nadir_camera(paper) -> None:
         runs[trigger] = sim.truth()
     np.testing.assert_array_equal(runs["camera"].target_seen, runs["nadir"].target_seen)
     np.testing.assert_allclose(runs["camera"].target_xy_m, runs["nadir"].target_xy_m, atol=1e-6)
+
+
+def test_montecarlo_trigger_defaults_to_the_config_and_the_flag_overrides(tmp_path) -> None:
+    import argparse
+
+    from gcs_planner.config.loader import load_config
+    from gcs_planner.sim.cli import add_montecarlo_parser, montecarlo_settings
+
+    cfg = tmp_path / "nadir.yaml"
+    cfg.write_text(open("configs/paper.yaml").read() + "\nsitl:\n  targets: {evasion_trigger: nadir}\n")
+    parser = argparse.ArgumentParser()
+    add_montecarlo_parser(parser.add_subparsers(dest="command"))
+    for path, flag, want in ((cfg, [], "nadir"), (cfg, ["--evasion-trigger", "camera"], "camera"),
+                             ("configs/paper.yaml", [], "camera"), ("configs/paper.yaml", ["--evasion-trigger", "nadir"], "nadir")):
+        config = load_config(path)
+        got = montecarlo_settings(parser.parse_args(["montecarlo", str(path), *flag]), config.scenario, config.runtime)
+        assert (got.evasion_trigger, got.sitl.targets.evasion_trigger) == (want, want)
