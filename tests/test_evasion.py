@@ -283,4 +283,4 @@ def test_montecarlo_trigger_defaults_to_the_config_and_the_flag_overrides(tmp_pa
                              ("configs/paper.yaml", [], "camera"), ("configs/paper.yaml", ["--evasion-trigger", "nadir"], "nadir")):
         config = load_config(path)
         got = montecarlo_settings(parser.parse_args(["montecarlo", str(path), *flag]), config.scenario, config.runtime)
-        assert (got.evasion_trigger, got.sitl.targets.evasion_trigger) == (want, want)
+        assert got.evasion_trigger == want

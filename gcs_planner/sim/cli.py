@@ -86,7 +86,7 @@ def montecarlo_settings(args: argparse.Namespace, scenario: Scenario, runtime: R
         targets_inside=len(scenario.targets) or MonteCarloSettings().targets_inside,
         evasion_trigger=trigger,
         snapshots=args.snapshots,
-        sitl=replace(runtime.sitl, targets=replace(runtime.sitl.targets, evasion_trigger=trigger)),
+        sitl=runtime.sitl,  # the run's trigger is evasion_trigger above (run_map puts it into the world's settings)
         circle_tolerance_m=runtime.daemon.circle_tolerance_m,
     )
 
@@ -110,7 +110,7 @@ def _config_record(path: Path, scenario: Scenario, settings: MonteCarloSettings)
             "tree": {"n_s": p.transition.tree_branches, "dt_s": p.transition.tree_step_s, "N": p.transition.tree_horizon,
                      "alpha": p.transition.tree_alpha},
         },
-        "sitl_targets": asdict(settings.sitl.targets),
+        "sitl_targets": asdict(replace(settings.sitl.targets, evasion_trigger=settings.evasion_trigger)),  # as the world ran
         "sitl_gmti": asdict(settings.sitl.gmti),
         # the run's own settings (the SITL's are above, as they always were)
         "montecarlo": {k: v for k, v in asdict(settings).items() if k not in ("sitl", "circle_tolerance_m")},
