@@ -52,7 +52,7 @@ __all__ = [
     "HIDDEN_SOME",
     "RUN_AWAY",
     "STAY",
-        "LosFn",
+    "LosFn",
     "Refuges",
     "TargetState",
     "World",
