@@ -52,6 +52,7 @@ __all__ = [
     "HIDDEN_SOME",
     "RUN_AWAY",
     "STAY",
+    "Ground",
     "LosFn",
     "Refuges",
     "TargetState",
