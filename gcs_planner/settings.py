@@ -20,6 +20,7 @@ __all__ = [
     "SeparationSettings",
     "SigningKeySpec",
     "TrackSettings",
+    "TrackerSettings",
     "TransitionSettings",
 ]
 
@@ -523,6 +524,68 @@ class LinkSettings:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class TrackerSettings:
+    """The multi-target tracker (``tracks.tracker:`` in the config; :mod:`gcs_planner.tracks.tracker`).
+
+    Attributes
+    ----------
+    gate_probability : float
+        Probability that a target's own detection falls inside its track's
+        gate: the Mahalanobis gate is the chi-square quantile of this
+        probability (2 degrees of freedom, 3 with the range rate).
+    detection_probability : float
+        Probability that the radar detects a target it can see (the
+        association's likelihood ratio against a missed detection).
+    clutter_per_km2 : float
+        Expected false alarms per square kilometre per dwell.
+    confirm_m, confirm_n : int
+        A tentative track is confirmed with ``confirm_m`` detections within its
+        first ``confirm_n`` dwells, and deleted once it can no longer reach that.
+    coast_s : float, s
+        A confirmed track not detected for this long (feed time) is deleted;
+        until then it coasts (predicted, its covariance growing) and is reported.
+    process_noise_m2_s3 : float, m^2/s^3
+        Power spectral density of the white-noise acceleration of the
+        constant-velocity model.
+    initial_speed_sigma_m_s : float, m/s
+        One-sigma velocity prior (each axis) of a track started from one detection.
+    range_rate : {"update", "gate", "ignore"}
+        What a detection's range rate does: a measurement of the Kalman
+        update and a term of the gate ("update"), a term of the gate only,
+        or nothing.
+    feed_position_sigma_m : float, m
+        Position sigma (each axis) of an id-bearing report without a covariance.
+    feed_velocity_sigma_m_s : float, m/s
+        Velocity sigma (each axis) of an id-bearing report that gives a velocity.
+    id_base : int
+        First id given to a track the tracker starts (feed ids are kept as they are).
+    """
+
+    gate_probability: float = 0.999
+    detection_probability: float = 0.9
+    clutter_per_km2: float = 100.0
+    confirm_m: int = 3
+    confirm_n: int = 5
+    coast_s: float = 30.0
+    process_noise_m2_s3: float = 1.0
+    initial_speed_sigma_m_s: float = 10.0
+    range_rate: Literal["update", "gate", "ignore"] = "update"
+    feed_position_sigma_m: float = 5.0
+    feed_velocity_sigma_m_s: float = 1.0
+    id_base: int = 1_000_000_000
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gate_probability < 1.0:
+            raise ValueError(f"gate_probability {self.gate_probability:g} must be in (0, 1)")
+        if not 0.0 < self.detection_probability < 1.0:
+            raise ValueError(f"detection_probability {self.detection_probability:g} must be in (0, 1)")
+        if not 1 <= self.confirm_m <= self.confirm_n:
+            raise ValueError(f"confirm_m {self.confirm_m} must be between 1 and confirm_n ({self.confirm_n})")
+        if self.range_rate not in ("update", "gate", "ignore"):
+            raise ValueError(f"range_rate {self.range_rate!r} is not one of update, gate, ignore")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class TrackSettings:
     """The GMTI feed (``tracks:`` in the config).
 
@@ -543,6 +606,7 @@ class TrackSettings:
     allow: tuple[str, ...] | None = None
     max_datagram_bytes: int = 65_507
     rate_limit_lines_s: float = 20_000.0
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

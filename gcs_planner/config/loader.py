@@ -61,6 +61,7 @@ from ..settings import (
     GroupingSettings,
     LinkSettings,
     TrackSettings,
+    TrackerSettings,
     Landing,
     LoiterSettings,
     MissionSettings,
@@ -469,6 +470,23 @@ def _networks(v: tuple[str, ...] | None) -> tuple[str, ...] | None:
     return v
 
 
+_Probability = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=1)]
+
+
+_Tracker = _settings(
+    TrackerSettings,
+    gate_probability=_Probability,
+    detection_probability=_Probability,
+    clutter_per_km2=NonNegReal,
+    confirm_m=Annotated[int, Field(strict=True, ge=1, le=50)],
+    confirm_n=Annotated[int, Field(strict=True, ge=1, le=50)],
+    coast_s=NonNegReal,
+    process_noise_m2_s3=PositiveReal,
+    initial_speed_sigma_m_s=PositiveReal,
+    range_rate=Literal["update", "gate", "ignore"],
+    feed_position_sigma_m=PositiveReal,
+    feed_velocity_sigma_m_s=PositiveReal,
+)
 _Tracks = _settings(
     TrackSettings,
     timeout_s=PositiveReal,
@@ -476,6 +494,7 @@ _Tracks = _settings(
     allow=Annotated[tuple[str, ...] | None, AfterValidator(_networks)],
     max_datagram_bytes=Annotated[int, Field(strict=True, ge=64, le=65_507)],
     rate_limit_lines_s=PositiveReal,
+    tracker=_Tracker,
 )
 _Daemon = _settings(
     DaemonSettings,

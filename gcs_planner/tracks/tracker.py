@@ -1,0 +1,514 @@
+"""Multi-target tracker: radar dwells in, track estimates out.
+
+A constant-velocity Kalman filter per track in local ENU metres (state
+``x, y, vx, vy``), all tracks predicted and updated at once as arrays:
+
+- **measurements**: a detection's position with its own covariance
+  (``Dwell.position_cov_m2``), and its range rate (``Dwell.range_rate_m_s``)
+  as a scalar extended-Kalman measurement ``h(x) = u . v``, ``u`` the unit
+  line of sight from the radar (``Dwell.sensor_m``) to the target on the
+  ground (the range rate is taken as ground referenced, the radar's own motion
+  compensated, as STANAG 4607's velocity line-of-sight component is);
+- **gating**: Mahalanobis distance of the innovation below the chi-square
+  quantile of ``gate_probability`` (2 degrees of freedom, 3 with the range
+  rate); the candidate pairs come from a KD-tree of the detections queried
+  with each track's gate radius, so memory stays linear in targets;
+- **association**: global nearest neighbour.  The cost of a pair is minus
+  twice the log-likelihood ratio of "this detection is the track's" against
+  "the track was missed and the detection is clutter" (Blackman & Popoli,
+  *Design and Analysis of Modern Tracking Systems*, 1999, sec. 6.2), so a pair
+  is taken only when it is likelier than a miss, and a coasting track whose
+  uncertainty has grown wide does not feed on clutter.  The gated pairs are
+  split into independent clusters (connected components); a cluster of one
+  pair is taken as it is, the others are solved with
+  :func:`scipy.optimize.linear_sum_assignment` (a missed-detection column per
+  track);
+- **initiation**: every detection left unassigned starts a tentative track at
+  its position with a wide velocity prior (``initial_speed_sigma_m_s``),
+  narrowed along the line of sight by the range rate; confirmation M of N
+  (``confirm_m`` detections within the first ``confirm_n`` dwells), deletion
+  of a tentative track once it can no longer reach M;
+- **coasting**: a confirmed track that is not detected (a target that stops
+  and hides from the radar) is predicted on with a growing covariance and
+  still reported, flagged coasting, for ``coast_s`` of feed time; then deleted;
+- **feed ids**: a report with a track id (the legacy JSON feed) skips
+  association and updates (or starts, confirmed) the track of that id, with
+  its velocity when it gives one.
+
+Time comes only from :attr:`Dwell.t_s` and the ``now_s`` arguments (the
+feed's clock), never from the wall clock: a feed simulated at 20x ages tracks
+at the feed's speed.
+
+Written by hand, beside Stone Soup (the field's framework, the reference of
+``benchmarks/tracker.py``): Stone Soup's components hold one state and one
+hypothesis per Python object, and its GNN tracker takes far more than the
+20 ms budget for one update of 200 targets and 50 false alarms (the benchmark
+prints both); this module is the same method on arrays.
+
+Pure: arrays and dataclasses in and out, no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MultiTargetTracker", "TrackEstimates"]
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+from ..model import Tracks
+from ..settings import TrackerSettings
+from .dwell import Dwell
+
+#: span of the range rates of false alarms (uniform), m/s: their density in range rate is 1 / span
+_CLUTTER_RANGE_RATE_SPAN_M_S = 60.0
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TrackEstimates:
+    """The tracker's confirmed tracks (coasting ones included), predicted to ``t_s``.
+
+    Attributes
+    ----------
+    t_s : float, s
+        The instant of the estimates (the feed's clock).
+    ids : (n,) int
+        Track ids: the feed's id for tracks it named, else the tracker's own
+        (from ``TrackerSettings.id_base`` up).
+    positions_m : (n, 2) float, ENU m
+    velocities_m_s : (n, 2) float, ENU m/s
+    covariances : (n, 4, 4) float
+        State covariances, state ``(x, y, vx, vy)``: m^2, m^2/s and m^2/s^2 blocks.
+    coasting : (n,) bool
+        Not updated by the latest dwell: predicted on without a detection.
+    since_update_s : (n,) float, s
+        Time from the track's last detection to ``t_s``.
+    """
+
+    t_s: float
+    ids: np.ndarray
+    positions_m: np.ndarray
+    velocities_m_s: np.ndarray
+    covariances: np.ndarray
+    coasting: np.ndarray
+    since_update_s: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def tracks(self) -> Tracks:
+        """The planner's :class:`~gcs_planner.model.Tracks` of these estimates."""
+        return Tracks(ids=self.ids, positions_m=self.positions_m, velocities_m_s=self.velocities_m_s)
+
+
+def _predict(x: np.ndarray, p: np.ndarray, dt_s: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity prediction of states ``x (n, 4)``, covariances ``p (n, 4, 4)`` over ``dt_s (n,)``.
+
+    Process noise: white-noise acceleration of power spectral density ``q``
+    (m^2/s^3), Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to
+    Tracking and Navigation*, 2001, sec. 6.2.2.
+    """
+    n = len(x)
+    f = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    f[:, 0, 2] = f[:, 1, 3] = dt_s
+    xp = x.copy()
+    xp[:, :2] += x[:, 2:] * dt_s[:, None]
+    qm = np.zeros((n, 4, 4))
+    d3, d2 = q * dt_s**3 / 3.0, q * dt_s**2 / 2.0
+    qm[:, 0, 0] = qm[:, 1, 1] = d3
+    qm[:, 0, 2] = qm[:, 2, 0] = qm[:, 1, 3] = qm[:, 3, 1] = d2
+    qm[:, 2, 2] = qm[:, 3, 3] = q * dt_s
+    pp = f @ p @ f.transpose(0, 2, 1) + qm
+    return xp, 0.5 * (pp + pp.transpose(0, 2, 1))
+
+
+def _update(
+    x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman update of ``x (k, 4)``, ``p (k, 4, 4)`` with innovations ``nu (k, m)``, Jacobians ``h (k, m, 4)``, noise ``r (k, m, m)``.
+
+    A measurement row of ``h`` that is zero, with a unit, uncorrelated
+    variance in ``r``, is no measurement (how pairs without a range rate are
+    padded).  Joseph form, so the covariance stays symmetric positive definite.
+    """
+    s = h @ p @ h.transpose(0, 2, 1) + r
+    k = np.linalg.solve(s, h @ p).transpose(0, 2, 1)  # P H^T S^-1 (P and S symmetric)
+    xn = x + np.einsum("kij,kj->ki", k, nu)
+    a = np.eye(4) - k @ h
+    pn = a @ p @ a.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
+    return xn, 0.5 * (pn + pn.transpose(0, 2, 1))
+
+
+def _range_rate_row(x: np.ndarray, sensor_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted range rates ``(k,)`` of states ``x (k, 4)`` and their Jacobian rows ``(k, 4)``.
+
+    ``h = d . v / r``, ``d`` the ground offset from the radar, ``r`` the slant
+    range (the target on the ground, z = 0).
+    """
+    d = x[:, :2] - sensor_m[:2]
+    rng = np.sqrt(np.einsum("ki,ki->k", d, d) + sensor_m[2] ** 2)
+    v = x[:, 2:]
+    hv = np.einsum("ki,ki->k", d, v) / rng
+    jac = np.empty((len(x), 4))
+    jac[:, :2] = (v - hv[:, None] * d / rng[:, None]) / rng[:, None]
+    jac[:, 2:] = d / rng[:, None]
+    return hv, jac
+
+
+def _mahalanobis2(s: np.ndarray, nu: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distances ``(k,)`` of ``nu (k, 2)`` under symmetric ``s (k, 2, 2)`` (closed form)."""
+    a, b, c = s[:, 0, 0], s[:, 0, 1], s[:, 1, 1]
+    x, y = nu[:, 0], nu[:, 1]
+    return (c * x * x - 2.0 * b * x * y + a * y * y) / (a * c - b * b)
+
+
+def _mahalanobis3(s: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Squared Mahalanobis distances and log-determinants ``(k,)`` of ``nu (k, 3)`` under symmetric positive definite ``s (k, 3, 3)``.
+
+    Closed form (cofactors): several times faster than batched LAPACK calls on small matrices.
+    """
+    a, b, c = s[:, 0, 0], s[:, 0, 1], s[:, 0, 2]
+    d, e, f = s[:, 1, 1], s[:, 1, 2], s[:, 2, 2]
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    x, y, z = nu[:, 0], nu[:, 1], nu[:, 2]
+    q = c00 * x * x + c11 * y * y + c22 * z * z + 2.0 * (c01 * x * y + c02 * x * z + c12 * y * z)
+    return q / det, np.log(det)
+
+
+def _max_eig2(c: np.ndarray) -> np.ndarray:
+    """Largest eigenvalues ``(k,)`` of symmetric 2 x 2 matrices ``c (k, 2, 2)``."""
+    a, b, d = c[:, 0, 0], c[:, 0, 1], c[:, 1, 1]
+    return 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b**2)
+
+
+class MultiTargetTracker:
+    """Tracks from dwells (mutable; one per feed).
+
+    Parameters
+    ----------
+    settings : TrackerSettings
+
+    Attributes
+    ----------
+    dwells : int
+        Dwells taken.
+    out_of_order_dwells : int
+        Dwells refused because they were older than the latest one taken
+        (counted, so the feed can log them).
+    """
+
+    def __init__(self, settings: TrackerSettings = TrackerSettings()) -> None:
+        self.settings = settings
+        self.dwells = 0
+        self.out_of_order_dwells = 0
+        self._t_last = -math.inf
+        self._next_id = settings.id_base
+        self._gate = {m: float(chi2.ppf(settings.gate_probability, m)) for m in (2, 3)}
+        pd = settings.detection_probability
+        lam = settings.clutter_per_km2 * 1e-6
+        # 2 ln((1 - pd) lambda / pd): the cost of a miss plus a false alarm, per measured dimension count
+        self._miss = {
+            2: 2.0 * math.log(max((1.0 - pd) * lam / pd, 1e-300)),
+            3: 2.0 * math.log(max((1.0 - pd) * lam / _CLUTTER_RANGE_RATE_SPAN_M_S / pd, 1e-300)),
+        }
+        self._ids = np.zeros(0, np.int64)
+        self._x = np.zeros((0, 4))
+        self._p = np.zeros((0, 4, 4))
+        self._t_update = np.zeros(0)
+        self._hits = np.zeros(0, np.int64)
+        self._age = np.zeros(0, np.int64)
+        self._confirmed = np.zeros(0, bool)
+        self._feed = np.zeros(0, bool)
+
+    def __len__(self) -> int:
+        """Tracks held, tentative ones included."""
+        return len(self._ids)
+
+    @property
+    def time_s(self) -> float:
+        """Time of the latest dwell taken (-inf before the first)."""
+        return self._t_last
+
+    # ------------------------------------------------------------------ output
+
+    def estimates(self, now_s: float) -> TrackEstimates:
+        """Confirmed and coasting tracks predicted to ``now_s`` (feed clock, s; not before the latest dwell)."""
+        t = max(float(now_s), self._t_last) if self.dwells else float(now_s)
+        keep = self._confirmed & (t - self._t_update <= self.settings.coast_s)
+        x, p = self._x[keep], self._p[keep]
+        if self.dwells:
+            x, p = _predict(x, p, np.full(len(x), t - self._t_last), self.settings.process_noise_m2_s3)
+        pos, vel = x[:, :2].copy(), x[:, 2:].copy()
+        for a in (pos, vel, p):
+            a.setflags(write=False)
+        return TrackEstimates(
+            t_s=t,
+            ids=self._ids[keep].copy(),
+            positions_m=pos,
+            velocities_m_s=vel,
+            covariances=p,
+            coasting=self._t_update[keep] < self._t_last,
+            since_update_s=t - self._t_update[keep],
+        )
+
+    def tracks(self, now_s: float) -> Tracks:
+        """The planner's tracks: :meth:`estimates` as :class:`~gcs_planner.model.Tracks`."""
+        return self.estimates(now_s).tracks()
+
+    # ------------------------------------------------------------------ input
+
+    def update(self, dwell: Dwell) -> None:
+        """Take one dwell: predict every track to ``dwell.t_s``, associate, update, start, confirm and delete.
+
+        A dwell older than the latest one taken is refused and counted in
+        :attr:`out_of_order_dwells`.
+        """
+        t = float(dwell.t_s)
+        if t < self._t_last:
+            self.out_of_order_dwells += 1
+            return
+        st = self.settings
+        if self.dwells:
+            self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), t - self._t_last), st.process_noise_m2_s3)
+        self._t_last = t
+        self.dwells += 1
+        expired = self._confirmed & (t - self._t_update > st.coast_s)
+        if expired.any():
+            self._keep(~expired)
+        n_old = len(self._ids)
+        own_old = ~self._feed.copy()
+
+        has_id = dwell.track_ids > 0
+        updated = self._update_feed(dwell, np.flatnonzero(has_id), t)
+        anon = np.flatnonzero(~has_id)
+        hit = np.zeros(len(self._ids), bool)
+        hit[updated] = True
+        hit[n_old:] = True  # started by a feed id in this dwell
+        if len(anon):
+            hit_anon, starts = self._associate(dwell, anon, eligible=~hit, t=t)
+            hit[hit_anon] = True
+            self._start(dwell, starts, t)
+        hit = np.concatenate([hit, np.ones(len(self._ids) - len(hit), bool)])
+        # M of N: tracks that were there before this dwell and are the tracker's own
+        old = np.zeros(len(self._ids), bool)
+        old[:n_old] = own_old
+        self._age[old] += 1
+        self._hits[old & hit] += 1
+        self._confirmed |= self._hits >= st.confirm_m
+        dead = ~self._confirmed & (self._age - self._hits > st.confirm_n - st.confirm_m)
+        if dead.any():
+            self._keep(~dead)
+
+    # ------------------------------------------------------------------ internals
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for name in ("_ids", "_x", "_p", "_t_update", "_hits", "_age", "_confirmed", "_feed"):
+            setattr(self, name, getattr(self, name)[mask])
+
+    def _append(self, ids: np.ndarray, x: np.ndarray, p: np.ndarray, t: float, *, confirmed: bool, feed: bool) -> None:
+        k = len(ids)
+        self._ids = np.concatenate([self._ids, ids])
+        self._x = np.concatenate([self._x, x])
+        self._p = np.concatenate([self._p, p])
+        self._t_update = np.concatenate([self._t_update, np.full(k, t)])
+        self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
+        self._age = np.concatenate([self._age, np.ones(k, np.int64)])
+        self._confirmed = np.concatenate([self._confirmed, np.full(k, confirmed)])
+        self._feed = np.concatenate([self._feed, np.full(k, feed)])
+
+    def _new_ids(self, k: int) -> np.ndarray:
+        ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
+        self._next_id += k
+        return ids
+
+    def _position_cov(self, dwell: Dwell, rows: np.ndarray) -> np.ndarray:
+        """Detections' position covariances ``(k, 2, 2)``; the configured default where the dwell gives none."""
+        r = np.array(dwell.position_cov_m2[rows])
+        bad = ~np.isfinite(r).all(axis=(1, 2))
+        r[bad] = np.eye(2) * self.settings.feed_position_sigma_m**2
+        return r
+
+    def _update_feed(self, dwell: Dwell, rows: np.ndarray, t: float) -> np.ndarray:
+        """Reports with a feed id: update the track of that id (or start it, confirmed). Returns the updated tracks' indices."""
+        if not len(rows):
+            return np.zeros(0, np.int64)
+        st = self.settings
+        ids_all = dwell.track_ids[rows]
+        # the newest report of an id in this dwell wins (the last one)
+        _, last = np.unique(ids_all[::-1], return_index=True)
+        rows = rows[len(rows) - 1 - last]
+        ids = dwell.track_ids[rows]
+        z = np.concatenate([dwell.positions_m[rows], dwell.velocities_m_s[rows]], axis=1)
+        has_v = np.isfinite(z[:, 2:]).all(axis=1)
+        r = np.zeros((len(rows), 4, 4))
+        r[:, :2, :2] = self._position_cov(dwell, rows)
+        r[:, 2:, 2:] = np.eye(2) * np.where(has_v, st.feed_velocity_sigma_m_s**2, 1.0)[:, None, None]
+        hm = np.broadcast_to(np.eye(4), (len(rows), 4, 4)).copy()
+        hm[~has_v, 2:, :] = 0.0
+        z[~has_v, 2:] = 0.0
+
+        order = np.argsort(self._ids, kind="stable")
+        pos = np.searchsorted(self._ids[order], ids)
+        pos_c = np.minimum(pos, max(len(order) - 1, 0))
+        found = (pos < len(order)) & (self._ids[order][pos_c] == ids) if len(order) else np.zeros(len(ids), bool)
+        idx = order[pos_c[found]] if len(order) else np.zeros(0, np.int64)
+        if len(idx):
+            nu = z[found] - np.einsum("kij,kj->ki", hm[found], self._x[idx])
+            self._x[idx], self._p[idx] = _update(self._x[idx], self._p[idx], nu, hm[found], r[found])
+            self._t_update[idx] = t
+            self._confirmed[idx] = True
+            self._feed[idx] = True
+        new = ~found
+        if new.any():
+            x0 = np.where(has_v[new, None], z[new], np.concatenate([z[new, :2], np.zeros((new.sum(), 2))], axis=1))
+            p0 = r[new].copy()
+            p0[~has_v[new], 2:, 2:] = np.eye(2) * st.initial_speed_sigma_m_s**2
+            self._append(ids[new].astype(np.int64), x0, p0, t, confirmed=True, feed=True)
+        return idx
+
+    def _range_rates(self, dwell: Dwell, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Detections' range rates, their sigmas and whether each is usable (reported, with a known sensor)."""
+        rr = dwell.range_rate_m_s[rows]
+        sig = dwell.range_rate_sigma_m_s[rows]
+        ok = np.isfinite(rr) & np.isfinite(sig) & (sig > 0) & bool(np.isfinite(dwell.sensor_m).all())
+        ok &= self.settings.range_rate != "ignore"
+        return np.where(ok, rr, 0.0), np.where(ok, sig, 1.0), ok
+
+    def _measurement(
+        self, dwell: Dwell, x: np.ndarray, rows: np.ndarray, rr: np.ndarray, rr_sig: np.ndarray, rr_ok: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Innovations ``(k, 3)``, Jacobians ``(k, 3, 4)`` and noises ``(k, 3, 3)`` of detections ``rows`` against states ``x (k, 4)``.
+
+        The third row is the range rate where ``rr_ok``, else padding (no measurement).
+        """
+        k = len(rows)
+        h = np.zeros((k, 3, 4))
+        h[:, 0, 0] = h[:, 1, 1] = 1.0
+        r = np.zeros((k, 3, 3))
+        r[:, :2, :2] = self._position_cov(dwell, rows)
+        r[:, 2, 2] = np.where(rr_ok, rr_sig**2, 1.0)
+        nu = np.zeros((k, 3))
+        nu[:, :2] = dwell.positions_m[rows] - x[:, :2]
+        if rr_ok.any():
+            hv, jac = _range_rate_row(x, np.asarray(dwell.sensor_m, float))
+            h[rr_ok, 2, :] = jac[rr_ok]
+            nu[rr_ok, 2] = rr[rr_ok] - hv[rr_ok]
+        return nu, h, r
+
+    def _associate(self, dwell: Dwell, anon: np.ndarray, *, eligible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """GNN of the id-less detections ``anon`` to the ``eligible`` tracks; updates the assigned ones.
+
+        Returns the indices of the tracks updated and the detections (rows of
+        the dwell) left to start tracks.
+        """
+        st = self.settings
+        tracks = np.flatnonzero(eligible)
+        if not len(tracks):
+            return np.zeros(0, np.int64), anon
+        rr_all, sig_all, ok_all = self._range_rates(dwell, anon)
+        r_pos = self._position_cov(dwell, anon)
+        det_p = dwell.positions_m[anon]
+        # candidate pairs: detections within each track's gate radius (a bound of the Mahalanobis gate)
+        radius = np.sqrt(self._gate[3] * (_max_eig2(self._p[tracks, :2, :2]) + _max_eig2(r_pos).max()))
+        hits = cKDTree(det_p).query_ball_point(self._x[tracks, :2], radius, return_sorted=False)
+        counts = np.fromiter(map(len, hits), np.int64, len(hits))
+        if not counts.sum():
+            return np.zeros(0, np.int64), anon
+        ti = np.repeat(np.arange(len(tracks)), counts)  # index into tracks
+        dj = np.fromiter(itertools.chain.from_iterable(hits), np.int64, int(counts.sum()))  # index into anon
+        # the position's Mahalanobis distance bounds the full one from below: a cheap first cut
+        s2 = self._p[tracks[ti], :2, :2] + r_pos[dj]
+        dp = det_p[dj] - self._x[tracks[ti], :2]
+        keep = _mahalanobis2(s2, dp) <= self._gate[3]
+        ti, dj = ti[keep], dj[keep]
+        xt, pt = self._x[tracks[ti]], self._p[tracks[ti]]
+        ok = ok_all[dj]
+        nu, h, r = self._measurement(dwell, xt, anon[dj], rr_all[dj], sig_all[dj], ok)
+        s = h @ pt @ h.transpose(0, 2, 1) + r
+        d2, logdet = _mahalanobis3(s, nu)
+        dims = np.where(ok, 3, 2)
+        gate = np.where(ok, self._gate[3], self._gate[2])
+        cost = d2 + logdet + dims * _LOG_2PI + np.where(ok, self._miss[3], self._miss[2])
+        good = (d2 <= gate) & (cost < 0.0)
+        ti, dj, cost = ti[good], dj[good], cost[good]
+        if not len(ti):
+            return np.zeros(0, np.int64), anon
+        at, ad = _gnn(ti, dj, cost, len(tracks), len(anon))
+        # update the assigned tracks
+        tr = tracks[at]
+        x, p = self._x[tr], self._p[tr]
+        ok_a = ok_all[ad] & (st.range_rate == "update")
+        nu, h, r = self._measurement(dwell, x, anon[ad], rr_all[ad], sig_all[ad], ok_a)
+        self._x[tr], self._p[tr] = _update(x, p, nu, h, r)
+        self._t_update[tr] = t
+        free = np.ones(len(anon), bool)
+        free[ad] = False
+        return tr, anon[free]
+
+    def _start(self, dwell: Dwell, rows: np.ndarray, t: float) -> None:
+        """Tentative tracks at the detections ``rows``: a wide velocity prior, narrowed along the line of sight by the range rate."""
+        k = len(rows)
+        if not k:
+            return
+        st = self.settings
+        x = np.zeros((k, 4))
+        x[:, :2] = dwell.positions_m[rows]
+        p = np.zeros((k, 4, 4))
+        p[:, :2, :2] = self._position_cov(dwell, rows)
+        p[:, 2, 2] = p[:, 3, 3] = st.initial_speed_sigma_m_s**2
+        rr, sig, ok = self._range_rates(dwell, rows)
+        ok &= st.range_rate == "update"
+        if ok.any():
+            hv, jac = _range_rate_row(x[ok], np.asarray(dwell.sensor_m, float))
+            m = int(ok.sum())
+            h = np.zeros((m, 1, 4))
+            h[:, 0, :] = jac
+            x[ok], p[ok] = _update(x[ok], p[ok], (rr[ok] - hv)[:, None], h, (sig[ok] ** 2)[:, None, None])
+        self._append(self._new_ids(k), x, p, t, confirmed=st.confirm_m <= 1, feed=False)
+
+
+def _gnn(ti: np.ndarray, dj: np.ndarray, cost: np.ndarray, n_t: int, n_d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Global nearest neighbour on gated pairs (track ``ti``, detection ``dj``, ``cost < 0``; a miss costs 0).
+
+    The pairs fall into independent clusters (connected components of the
+    bipartite gating graph): a cluster of one pair is that pair; each other is
+    solved with ``linear_sum_assignment`` on its own small matrix.
+    Returns the assigned tracks and detections.
+    """
+    g = coo_matrix((np.ones(len(ti)), (ti, n_t + dj)), shape=(n_t + n_d, n_t + n_d))
+    _, label = connected_components(g, directed=False)
+    comp = label[ti]
+    size = np.bincount(comp, minlength=label.max() + 1)
+    single = size[comp] == 1
+    out_t, out_d = [ti[single]], [dj[single]]
+    multi = np.flatnonzero(~single)
+    if len(multi):
+        order = multi[np.argsort(comp[multi], kind="stable")]
+        cuts = np.flatnonzero(np.diff(comp[order])) + 1
+        for block in np.split(order, cuts):
+            rows, ri = np.unique(ti[block], return_inverse=True)
+            cols, ci = np.unique(dj[block], return_inverse=True)
+            nr, nc = len(rows), len(cols)
+            c = np.full((nr, nc + nr), 1e12)
+            c[ri, ci] = cost[block]
+            c[np.arange(nr), nc + np.arange(nr)] = 0.0  # the track's miss
+            a, b = linear_sum_assignment(c)
+            real = b < nc
+            real &= c[a, b] < 0.0
+            out_t.append(rows[a[real]])
+            out_d.append(cols[b[real]])
+    return np.concatenate(out_t), np.concatenate(out_d)
