@@ -30,7 +30,10 @@ A constant-velocity Kalman filter per track in local ENU metres (state
   of a tentative track once it can no longer reach M;
 - **coasting**: a confirmed track that is not detected (a target that stops
   and hides from the radar) is predicted on with a growing covariance and
-  still reported, flagged coasting, for ``coast_s`` of feed time; then deleted;
+  still reported, flagged coasting, for ``coast_s`` of feed time; then deleted.
+  A young track (fewer than ``confirm_n`` detections) does not coast: missed
+  more than ``confirm_n - confirm_m`` dwells in a row it is deleted, as
+  clutter that lined up by chance mostly is;
 - **feed ids**: a report with a track id (the legacy JSON feed) skips
   association and updates (or starts, confirmed) the track of that id, with
   its velocity when it gives one.
@@ -231,6 +234,7 @@ class MultiTargetTracker:
         self._t_update = np.zeros(0)
         self._hits = np.zeros(0, np.int64)
         self._age = np.zeros(0, np.int64)
+        self._misses = np.zeros(0, np.int64)  # dwells in a row without a detection
         self._confirmed = np.zeros(0, bool)
         self._feed = np.zeros(0, bool)
 
@@ -308,15 +312,21 @@ class MultiTargetTracker:
         old[:n_old] = own_old
         self._age[old] += 1
         self._hits[old & hit] += 1
+        self._misses[old & hit] = 0
+        self._misses[old & ~hit] += 1
         self._confirmed |= self._hits >= st.confirm_m
-        dead = ~self._confirmed & (self._age - self._hits > st.confirm_n - st.confirm_m)
+        slack = st.confirm_n - st.confirm_m
+        dead = ~self._confirmed & (self._age - self._hits > slack)
+        # a young track (fewer than confirm_n detections) missed more than the M-of-N slack in a row
+        # is more likely clutter that happened to line up than a target: it does not coast
+        dead |= self._confirmed & ~self._feed & (self._hits < st.confirm_n) & (self._misses > slack)
         if dead.any():
             self._keep(~dead)
 
     # ------------------------------------------------------------------ internals
 
     def _keep(self, mask: np.ndarray) -> None:
-        for name in ("_ids", "_x", "_p", "_t_update", "_hits", "_age", "_confirmed", "_feed"):
+        for name in ("_ids", "_x", "_p", "_t_update", "_hits", "_age", "_misses", "_confirmed", "_feed"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _append(self, ids: np.ndarray, x: np.ndarray, p: np.ndarray, t: float, *, confirmed: bool, feed: bool) -> None:
@@ -327,6 +337,7 @@ class MultiTargetTracker:
         self._t_update = np.concatenate([self._t_update, np.full(k, t)])
         self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
         self._age = np.concatenate([self._age, np.ones(k, np.int64)])
+        self._misses = np.concatenate([self._misses, np.zeros(k, np.int64)])
         self._confirmed = np.concatenate([self._confirmed, np.full(k, confirmed)])
         self._feed = np.concatenate([self._feed, np.full(k, feed)])
 

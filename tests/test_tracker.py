@@ -1,0 +1,232 @@
+"""The multi-target tracker (gcs_planner.tracks.tracker): properties, seeded regressions, the clock, the config."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.config.loader import config_from_mapping
+from gcs_planner.errors import ConfigError
+from gcs_planner.settings import TrackerSettings
+from gcs_planner.tracks.dwell import Dwell
+from gcs_planner.tracks.tracker import MultiTargetTracker
+
+SENSOR = np.array([-20_000.0, 0.0, 8_000.0])
+
+
+def _dwell(t_s: float, z: np.ndarray, *, sigma_m: float = 3.0, rr: np.ndarray | None = None, ids=None, vel=None) -> Dwell:
+    z = np.asarray(z, float).reshape(-1, 2)
+    k = len(z)
+    return Dwell(
+        t_s=t_s,
+        positions_m=z,
+        position_cov_m2=np.broadcast_to(np.eye(2) * sigma_m**2, (k, 2, 2)),
+        sensor_m=SENSOR,
+        range_rate_m_s=rr,
+        range_rate_sigma_m_s=None if rr is None else np.full(k, 0.5),
+        track_ids=ids,
+        velocities_m_s=vel,
+    )
+
+
+def _range_rates(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    d = p - SENSOR[:2]
+    return (d * v).sum(1) / np.sqrt((d**2).sum(1) + SENSOR[2] ** 2)
+
+
+def _all_pd(tr: MultiTargetTracker) -> bool:
+    p = tr._p
+    sym = np.allclose(p, p.transpose(0, 2, 1), atol=1e-9 * max(1.0, float(np.abs(p).max(initial=1.0))))
+    return sym and bool((np.linalg.eigvalsh(p) > 0).all())
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_targets=st.integers(0, 6),
+    n_clutter=st.integers(0, 8),
+    dt=st.floats(0.5, 10.0),
+    use_rr=st.booleans(),
+)
+def test_covariance_stays_symmetric_positive_definite(seed, n_targets, n_clutter, dt, use_rr):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0, 300, (n_targets, 2))
+    v = rng.uniform(-12, 12, (n_targets, 2))
+    tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=50.0))
+    for k in range(12):
+        t = k * dt
+        seen = rng.random(n_targets) < 0.8
+        z = np.vstack([p[seen] + v[seen] * t + rng.normal(0, 3, (seen.sum(), 2)), rng.uniform(0, 300, (n_clutter, 2))])
+        rr = np.concatenate([_range_rates(p[seen] + v[seen] * t, v[seen]), rng.uniform(-20, 20, n_clutter)]) if use_rr else None
+        tr.update(_dwell(t, z, rr=rr))
+        assert _all_pd(tr)
+        e = tr.estimates(t + dt / 2)
+        assert np.isfinite(e.positions_m).all() and (np.linalg.eigvalsh(e.covariances) > 0).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(coast_s=st.floats(5.0, 60.0), dt=st.floats(1.0, 8.0))
+def test_undetected_track_coasts_with_growing_covariance_then_is_deleted(coast_s, dt):
+    tr = MultiTargetTracker(TrackerSettings(coast_s=coast_s))
+    for k in range(5):  # a mature track (young ones, fewer than confirm_n detections, do not coast)
+        tr.update(_dwell(5.0 * k, [[100.0 + 50.0 * k, 0.0]]))
+    last_seen, trace, t = 20.0, 0.0, 20.0
+    while True:
+        t += dt
+        tr.update(_dwell(t, np.zeros((0, 2))))
+        e = tr.estimates(t)
+        if t - last_seen > coast_s:
+            assert len(e) == 0 and len(tr) == 0  # deleted once the coast time is over
+            break
+        assert len(e) == 1 and e.coasting[0]
+        assert e.since_update_s[0] == pytest.approx(t - last_seen)
+        new_trace = float(np.trace(e.covariances[0]))
+        assert new_trace > trace  # the uncertainty grows
+        trace = new_trace
+        assert e.positions_m[0, 0] == pytest.approx(300.0 + 10.0 * (t - last_seen), abs=5.0)  # predicted on at 10 m/s
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    ids=st.lists(st.integers(1, 50), min_size=1, max_size=8),
+    seed=st.integers(0, 2**32 - 1),
+    with_velocity=st.booleans(),
+)
+def test_id_bearing_report_always_updates_its_track(ids, seed, with_velocity):
+    rng = np.random.default_rng(seed)
+    tr = MultiTargetTracker()
+    # first: some id-less detections and an earlier report of some of the ids
+    tr.update(_dwell(0.0, rng.uniform(0, 500, (5, 2))))
+    tr.update(_dwell(1.0, rng.uniform(0, 500, (len(ids), 2)), ids=ids))
+    z = rng.uniform(0, 500, (len(ids), 2))
+    vel = rng.uniform(-10, 10, (len(ids), 2)) if with_velocity else None
+    tr.update(_dwell(2.0, z, ids=ids, vel=vel, sigma_m=0.01))
+    e = tr.estimates(2.0)
+    for i, tid in enumerate(ids):
+        last = len(ids) - 1 - ids[::-1].index(tid)  # the newest report of the id wins
+        (row,) = np.flatnonzero(e.ids == tid)
+        assert e.since_update_s[row] == 0.0 and not e.coasting[row]
+        assert np.allclose(e.positions_m[row], z[last], atol=0.05)
+    assert len(set(e.ids.tolist())) == len(e.ids)
+
+
+def _crossing(seed: int, n_dwells: int = 24, n_clutter: int = 10, use_rr: bool = True):
+    """Two pairs of targets crossing at right angles (at 60 s and 80 s) in a 400 x 400 m area, with clutter.
+
+    Returns per dwell the estimates and the distances (tracks x targets).
+    """
+    rng = np.random.default_rng(seed)
+    meet = np.array([[150.0, 200.0], [150.0, 200.0], [280.0, 120.0], [280.0, 120.0]])
+    t_meet = np.array([60.0, 60.0, 80.0, 80.0])
+    v = np.array([[3.0, 3.0], [-3.0, 3.0], [2.5, -2.5], [2.5, 2.5]]) * np.sqrt(2.0)
+    p0 = meet - v * t_meet[:, None]
+    tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=n_clutter / 0.16))
+    out = []
+    for k in range(n_dwells):
+        t = 5.0 * k
+        p = p0 + v * t
+        seen = rng.random(4) < 0.9
+        z = np.vstack([p[seen] + rng.normal(0, 3, (seen.sum(), 2)), rng.uniform(0, 400, (n_clutter, 2))])
+        rr = np.concatenate([_range_rates(p[seen], v[seen]), rng.uniform(-30, 30, n_clutter)]) if use_rr else None
+        tr.update(_dwell(t, z, rr=rr))
+        e = tr.estimates(t)
+        d = np.linalg.norm(e.positions_m[:, None, :] - p[None, :, :], axis=2)
+        out.append((e, d))
+    return out
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: the tracker loses or swaps targets at these crossings and confirms clutter that lines up (see the issue 16 tracker report)")
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize(("use_rr", "n_clutter"), [(True, 10), (False, 2)])
+def test_crossing_targets_in_clutter_keep_their_identities(seed, use_rr, n_clutter):
+    owner: dict[int, int] = {}
+    for k, (e, d) in enumerate(_crossing(seed, use_rr=use_rr, n_clutter=n_clutter)):
+        if k >= 4:
+            on_target = d.min(axis=1) < 25.0
+            assert len(set(np.argmin(d[on_target], axis=1).tolist())) == 4, f"dwell {k}: a target has no track"
+        for row, tid in enumerate(e.ids.tolist()):
+            truth = int(np.argmin(d[row]))
+            if d[row, truth] < 25.0:
+                assert owner.setdefault(tid, truth) == truth, f"dwell {k}: track {tid} switched from target {owner[tid]} to {truth}"
+
+
+@pytest.mark.xfail(strict=True, reason="known: clutter that lines up confirms a few false tracks (M of N 3/5); see issue 16 report")
+@pytest.mark.parametrize("seed", [1, 2])
+def test_crossing_targets_in_clutter_track_count_equals_true_count(seed):
+    for k, (e, _d) in enumerate(_crossing(seed, use_rr=True, n_clutter=10)):
+        if k >= 4:  # confirmed by then (3 of 5)
+            assert len(e) == 4, f"dwell {k}: {len(e)} tracks for 4 targets"
+
+
+def test_tracks_age_by_the_feed_clock_only(monkeypatch):
+    """Dwells at simulated 0, 5, 10 ... s, fed as fast as the machine goes: ages are feed time."""
+    def no_wall_clock(*_a, **_k):
+        raise AssertionError("the tracker read the wall clock")
+
+    tr = MultiTargetTracker(TrackerSettings(coast_s=30.0))
+    for name in ("time", "monotonic", "perf_counter", "time_ns", "monotonic_ns"):
+        monkeypatch.setattr(time, name, no_wall_clock)
+    for k in range(5):
+        tr.update(_dwell(5.0 * k, [[10.0 * k, 0.0]]))
+    e = tr.estimates(20.0)
+    assert len(e) == 1 and e.since_update_s[0] == 0.0
+    for k in range(5, 11):  # not detected any more: 5 s of feed time per dwell
+        tr.update(_dwell(5.0 * k, np.zeros((0, 2))))
+        e = tr.estimates(5.0 * k)
+        assert len(e) == 1 and e.since_update_s[0] == pytest.approx(5.0 * k - 20.0)
+    tr.update(_dwell(55.0, np.zeros((0, 2))))  # 35 s after its last detection: past the coast time
+    assert len(tr.estimates(55.0)) == 0
+    monkeypatch.undo()
+
+
+def test_out_of_order_dwell_is_refused_and_counted():
+    tr = MultiTargetTracker()
+    tr.update(_dwell(10.0, [[0.0, 0.0]]))
+    tr.update(_dwell(5.0, [[100.0, 0.0]]))
+    assert tr.out_of_order_dwells == 1 and len(tr) == 1 and tr.time_s == 10.0
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: with 3 of 5 and q = 1 m^2/s^3, clutter of 120 per km^2 confirms dozens of false tracks without range rates")
+def test_tentative_tracks_from_clutter_are_deleted_and_not_reported():
+    rng = np.random.default_rng(5)
+    tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=30 / 0.25))
+    for k in range(20):
+        tr.update(_dwell(5.0 * k, rng.uniform(0, 500, (30, 2))))
+    e = tr.estimates(95.0)
+    assert len(e) <= 2  # clutter only: hardly ever confirmed
+    assert len(tr) < 30 * 4  # tentative tracks die within their first 5 dwells
+
+
+def test_range_rate_narrows_the_velocity_of_a_new_track():
+    v = np.array([[-8.0, 3.0]])
+    p = np.array([[100.0, 50.0]])
+    with_rr = MultiTargetTracker(TrackerSettings(confirm_m=1))
+    without = MultiTargetTracker(TrackerSettings(confirm_m=1, range_rate="ignore"))
+    for tr in (with_rr, without):
+        tr.update(_dwell(0.0, p, rr=_range_rates(p, v)))
+    a, b = with_rr.estimates(0.0), without.estimates(0.0)
+    assert a.covariances[0, 2, 2] < 0.1 * b.covariances[0, 2, 2]  # east is nearly the line of sight
+    assert a.velocities_m_s[0, 0] == pytest.approx(-8.0, abs=1.0)
+
+
+def _config(tracker: dict) -> dict:
+    with open("configs/paper.yaml") as f:
+        d = yaml.safe_load(f)
+    d["tracks"] = {"tracker": tracker}
+    return d
+
+
+def test_config_keys(monkeypatch):
+    monkeypatch.chdir(__file__.rsplit("/tests/", 1)[0])
+    cfg = config_from_mapping(_config({"coast_s": 45, "confirm_m": 2, "confirm_n": 4, "range_rate": "gate"}))
+    t = cfg.runtime.tracks.tracker
+    assert (t.coast_s, t.confirm_m, t.confirm_n, t.range_rate) == (45, 2, 4, "gate")
+    with pytest.raises(ConfigError, match="tracks.tracker.coast: unknown key"):
+        config_from_mapping(_config({"coast": 45}))
+    with pytest.raises(ConfigError, match="confirm_m 6 must be between 1 and confirm_n"):
+        config_from_mapping(_config({"confirm_m": 6}))
