@@ -35,6 +35,7 @@ INTERNAL = {
         "paper_step_m", "paper_batch", "paper_max_steps", "shared_samples",
     },
     "MissionSettings": {"straight_tolerance_rad"},
+    "TrackerSettings": {"id_base"},
 }
 
 FULL = copy.deepcopy(DOWNTOWN)
@@ -71,7 +72,10 @@ FULL["sitl"] = {"start": "ground", "rate_hz": 60, "nav_rate_hz": 20, "initial_mo
                          "id_renew_prob": 0.01, "drop_after_misses": 2}}
 FULL["link"] = {"sysid": 250, "heartbeat_timeout_s": 3, "position_timeout_s": 2.5, "signing_key": "ab" * 32, "require_signing": True}
 FULL["tracks"] = {"timeout_s": 5, "gate_m": 20, "allow": ["127.0.0.1", "10.0.0.0/8"], "max_datagram_bytes": 1000,
-                  "rate_limit_lines_s": 100}
+                  "rate_limit_lines_s": 100,
+                  "tracker": {"gate_probability": 0.99, "detection_probability": 0.8, "clutter_per_km2": 50, "confirm_m": 2,
+                              "confirm_n": 4, "coast_s": 20, "process_noise_m2_s3": 2, "initial_speed_sigma_m_s": 8,
+                              "range_rate": "gate", "feed_position_sigma_m": 4, "feed_velocity_sigma_m_s": 2}}
 FULL["daemon"] = {"verify_uploads": False, "replan_track_change": 0.5, "replan_on_loss": False, "circle_tolerance_m": 10,
                   "upload_timeout_s": 2, "upload_retries": 3, "upload_attempts": 2, "take_over": False,
                   "mission_record": "state/missions.json", "radius_correction": False,
@@ -81,7 +85,7 @@ SECTIONS = [
     ("origin",), ("area",), ("airframe",), ("camera",), ("camera", "gimbal"), ("planner",), ("planner", "grouping"), ("planner", "loiter"),
     ("planner", "transition"), ("planner", "transition", "tree"), ("planner", "assignment"), ("planner", "missions"),
     ("planner", "missions", "landing"), ("planner", "separation"), ("sitl",), ("sitl", "wind"), ("sitl", "targets"),
-    ("sitl", "gmti"), ("link",), ("tracks",), ("daemon",),
+    ("sitl", "gmti"), ("link",), ("tracks",), ("tracks", "tracker"), ("daemon",),
 ]
 
 
@@ -113,7 +117,7 @@ def test_full_config_writes_every_key_the_schema_knows(tmp_path: Path, section: 
 def _settings_of(cfg) -> list[object]:
     s, rt, p = cfg.scenario, cfg.runtime, cfg.scenario.planner
     return [s.origin, s.area, s.airframe, s.camera, s.camera.gimbal, p, p.grouping, p.loiter, p.transition, p.assignment, p.missions,
-            p.landing, p.fence, rt.sitl, rt.sitl.targets, rt.sitl.gmti, rt.link, rt.tracks, rt.daemon]
+            p.landing, p.fence, rt.sitl, rt.sitl.targets, rt.sitl.gmti, rt.link, rt.tracks, rt.tracks.tracker, rt.daemon]
 
 
 def test_every_key_reaches_its_settings_field(tmp_path: Path) -> None:
