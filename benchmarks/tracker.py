@@ -37,30 +37,31 @@ import datetime
 import math
 import platform
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from gcs_planner.model import Area, Camera, Tracks
 from gcs_planner.settings import TrackerSettings
 from gcs_planner.tracks.dwell import Dwell
 from gcs_planner.tracks.gospa import gospa
 from gcs_planner.tracks.tracker import MultiTargetTracker
+from sitl.radar import GmtiRadar
+from sitl.settings import GmtiSettings, TargetSettings
+from sitl.world import World
 
-AREA_M = np.array([500.0, 700.0])
+AREA = Area(x_min_m=0.0, x_max_m=500.0, y_min_m=0.0, y_max_m=700.0)  # the paper's scene (configs/paper.yaml)
+AREA_KM2 = (AREA.x_max_m - AREA.x_min_m) * (AREA.y_max_m - AREA.y_min_m) * 1e-6
 N_TARGETS = 200
 N_FALSE = 50
-PD = 0.9
-REVISIT_S = 5.0
-MDV_M_S = 1.5
-SIGMA_ALONG_M, SIGMA_CROSS_M = 10.0, 20.0
-SIGMA_RR_M_S = 0.5
-SENSOR_M = np.array([-20_000.0, 350.0, 8_000.0])
+RADAR = GmtiSettings(model="radar")  # the SITL's defaults: 20 km stand-off at 8,000 m, 10 m, 1 mrad, 0.5 m/s, MDV 1.5 m/s, pd 0.9, 5 s
+HIDE_RATE_S = 1.0 / 300.0  # a target starts to hide with this rate (per second)
+STEP_S = 0.5
 GOSPA_C_M, GOSPA_P, GOSPA_ALPHA = 25.0, 2.0, 2.0
 WARM_UP = 5
 COAST_S = 30.0
-Q_M2_S3 = 1.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -69,61 +70,37 @@ class Scan:
     truth_m: np.ndarray  # (200, 2)
 
 
-def simulate(n_dwells: int, rng: np.random.Generator) -> list[Scan]:
-    """The dwells and the true positions at each."""
-    p = rng.uniform(0, AREA_M, (N_TARGETS, 2))
-    heading = rng.uniform(0, 2 * math.pi, N_TARGETS)
-    speed = rng.uniform(3.0, 12.0, N_TARGETS)
-    stop_until = np.full(N_TARGETS, -1.0)
-    scans = []
-    step = 1.0
-    t = 0.0
+def simulate(n_dwells: int, rng: np.random.Generator, false_alarms: int = N_FALSE) -> list[Scan]:
+    """The dwells and the true positions at each: the SITL's own targets (:class:`sitl.world.World`) and radar."""
+    start = rng.uniform([AREA.x_min_m, AREA.y_min_m], [AREA.x_max_m, AREA.y_max_m], (N_TARGETS, 2))
+    truth = Tracks(ids=np.arange(1, N_TARGETS + 1), positions_m=start, velocities_m_s=np.zeros((N_TARGETS, 2)))
+    trigger = np.random.default_rng(rng.integers(2**63))
+
+    def hide_now(uav_xyz: np.ndarray, targets_xyz: np.ndarray) -> np.ndarray:
+        # the SITL's trigger is a camera's view; here a random one, so some targets dash off and hide for 30 s
+        return trigger.random((len(uav_xyz), len(targets_xyz))) < HIDE_RATE_S * STEP_S
+
+    world = World(
+        buildings=[], area=AREA, camera=Camera(fov_deg=60.0, range_max_m=1_000.0), tracks=truth,
+        settings=TargetSettings(), los=_clear, visible=hide_now, rng=rng,
+    )
+    radar = GmtiRadar(settings=replace(RADAR, false_alarms_per_km2=false_alarms / AREA_KM2), area=AREA, los=_clear)
+    uav = np.array([[250.0, 350.0, 100.0]])  # the point the hiding targets run from
+    scans, t = [], 0.0
     for k in range(n_dwells):
-        t_dwell = k * REVISIT_S
-        while t < t_dwell - 1e-9:  # move in 1 s steps
-            turn = rng.random(N_TARGETS) < 0.02
-            heading[turn] += rng.choice([-math.pi / 2, math.pi / 2], turn.sum())
-            heading += rng.normal(0, 0.02, N_TARGETS)
-            stop = (stop_until < t) & (rng.random(N_TARGETS) < 1 / 300)
-            stop_until[stop] = t + rng.uniform(20, 60, stop.sum())
-            moving = stop_until < t
-            v = np.c_[np.cos(heading), np.sin(heading)] * speed[:, None] * moving[:, None]
-            p = p + v * step
-            for ax in range(2):  # bounce off the edges
-                lo, hi = p[:, ax] < 0, p[:, ax] > AREA_M[ax]
-                p[lo, ax], p[hi, ax] = -p[lo, ax], 2 * AREA_M[ax] - p[hi, ax]
-                if ax == 0:
-                    heading[lo | hi] = math.pi - heading[lo | hi]
-                else:
-                    heading[lo | hi] = -heading[lo | hi]
-            t += step
-        moving = stop_until < t
-        v = np.c_[np.cos(heading), np.sin(heading)] * speed[:, None] * moving[:, None]
-        d = p - SENSOR_M[:2]
-        rng_m = np.sqrt((d**2).sum(1) + SENSOR_M[2] ** 2)
-        radial = (d * v).sum(1) / rng_m
-        seen = (np.abs(radial) > MDV_M_S) & (rng.random(N_TARGETS) < PD)
-        fa = rng.uniform(0, AREA_M, (N_FALSE, 2))
-        z_true = np.vstack([p[seen], fa])
-        k_det = len(z_true)
-        los = z_true - SENSOR_M[:2]
-        los /= np.linalg.norm(los, axis=1)[:, None]
-        cross = np.c_[-los[:, 1], los[:, 0]]
-        rot = np.stack([los, cross], axis=2)  # columns: along, across
-        cov = rot @ np.diag([SIGMA_ALONG_M**2, SIGMA_CROSS_M**2]) @ rot.transpose(0, 2, 1)
-        noise = (rot @ (rng.normal(size=(k_det, 2)) * [SIGMA_ALONG_M, SIGMA_CROSS_M])[:, :, None])[:, :, 0]
-        rr = np.concatenate([radial[seen], rng.uniform(-30, 30, N_FALSE)]) + rng.normal(0, SIGMA_RR_M_S, k_det)
-        order = rng.permutation(k_det)
-        dwell = Dwell(
-            t_s=t_dwell,
-            positions_m=(z_true + noise)[order],
-            position_cov_m2=cov[order],
-            sensor_m=SENSOR_M,
-            range_rate_m_s=rr[order],
-            range_rate_sigma_m_s=np.full(k_det, SIGMA_RR_M_S),
-        )
-        scans.append(Scan(dwell=dwell, truth_m=p.copy()))
+        t_dwell = k * RADAR.revisit_s
+        while t < t_dwell - 1e-9:
+            world.step(uav, t, STEP_S)
+            t += STEP_S
+        tg = world.targets
+        dwell = radar.dwell(t_dwell, tg.positions_m, tg.velocities_m_s, rng)
+        scans.append(Scan(dwell=dwell, truth_m=tg.positions_m.copy()))
     return scans
+
+
+def _clear(origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """No buildings: every line of sight is clear."""
+    return np.zeros(len(origins), bool)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -148,11 +125,16 @@ def _score(name: str, times_ms: list[float], outputs: list[tuple[np.ndarray, np.
     return Result(name=name, times_ms=times_ms, gospa_m=g_all[WARM_UP:], counts=counts[WARM_UP:], switches=switches)
 
 
-def run_ours(scans: list[Scan], range_rate: str) -> Result:
-    tracker = MultiTargetTracker(
-        TrackerSettings(range_rate=range_rate, coast_s=COAST_S, process_noise_m2_s3=Q_M2_S3,
-                        clutter_per_km2=N_FALSE / (AREA_M.prod() * 1e-6), detection_probability=PD)
+def tracker_settings(false_alarms: int = N_FALSE, **overrides) -> TrackerSettings:
+    """The tracker's defaults, told the scene's clutter density and pd (as a user would configure them)."""
+    return replace(
+        TrackerSettings(), coast_s=COAST_S, clutter_per_km2=false_alarms / AREA_KM2, detection_probability=RADAR.pd,
+        **overrides,
     )
+
+
+def run_ours(scans: list[Scan], settings: TrackerSettings, name: str) -> Result:
+    tracker = MultiTargetTracker(settings)
     times, outputs = [], []
     for scan in scans:
         t0 = time.perf_counter()
@@ -160,10 +142,10 @@ def run_ours(scans: list[Scan], range_rate: str) -> Result:
         est = tracker.estimates(scan.dwell.t_s)
         times.append((time.perf_counter() - t0) * 1e3)
         outputs.append((est.ids, est.positions_m))
-    return _score(f"gcs_planner (range rate: {range_rate})", times, outputs, scans)
+    return _score(name, times, outputs, scans)
 
 
-def run_stone_soup(scans: list[Scan]) -> Result:
+def run_stone_soup(scans: list[Scan], q_m2_s3: float) -> Result:
     from stonesoup.dataassociator.neighbour import GNNWith2DAssignment
     from stonesoup.deleter.time import UpdateTimeDeleter, UpdateTimeStepsDeleter
     from stonesoup.hypothesiser.distance import DistanceHypothesiser
@@ -176,8 +158,8 @@ def run_stone_soup(scans: list[Scan]) -> Result:
     from stonesoup.types.state import GaussianState
     from stonesoup.updater.kalman import KalmanUpdater
 
-    transition = CombinedLinearGaussianTransitionModel([ConstantVelocity(Q_M2_S3), ConstantVelocity(Q_M2_S3)])
-    default_model = LinearGaussian(ndim_state=4, mapping=(0, 2), noise_covar=np.eye(2) * SIGMA_CROSS_M**2)
+    transition = CombinedLinearGaussianTransitionModel([ConstantVelocity(q_m2_s3), ConstantVelocity(q_m2_s3)])
+    default_model = LinearGaussian(ndim_state=4, mapping=(0, 2), noise_covar=np.eye(2) * (RADAR.standoff_m * RADAR.sigma_azimuth_mrad * 1e-3) ** 2)
     predictor = KalmanPredictor(transition)
     updater = KalmanUpdater(default_model)
     gate = math.sqrt(13.815510557964274)  # chi-square 2 dof, 0.999
@@ -229,21 +211,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dwells", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--false-alarms", type=int, default=N_FALSE, help="mean false alarms per dwell over the area")
+    ap.add_argument("--stone-soup-dwells", type=int, default=None,
+                    help="run Stone Soup on the first this many dwells only (it takes seconds per update)")
     ap.add_argument("--no-stone-soup", action="store_true", help="run only this project's tracker")
     args = ap.parse_args()
-    scans = simulate(args.dwells, np.random.default_rng(args.seed))
-    results = [run_ours(scans, mode) for mode in ("update", "gate", "ignore")]
+    scans = simulate(args.dwells, np.random.default_rng(args.seed), args.false_alarms)
+    st = tracker_settings(args.false_alarms)
+    results = [
+        run_ours(scans, replace(st, range_rate=mode), f"gcs_planner (range rate: {mode})")
+        for mode in ("update", "gate", "ignore")
+    ]
     console = Console()
     if not args.no_stone_soup:
+        ss = scans[: args.stone_soup_dwells] if args.stone_soup_dwells else scans
         try:
-            results.append(run_stone_soup(scans))
+            if len(ss) < len(scans):  # the same dwells for a like-for-like row of ours
+                results.append(run_ours(ss, st, f"gcs_planner (range rate: update), first {len(ss)} dwells"))
+            results.append(run_stone_soup(ss, st.process_noise_m2_s3))
         except ImportError:
             console.print("stonesoup is not installed (pip install -e '.[bench]'): Stone Soup skipped")
+    n_mean = np.mean([len(s.dwell.positions_m) for s in scans])
     table = Table(
         title=(
-            f"Tracking {N_TARGETS} targets, {N_FALSE} false alarms per dwell, pd {PD}, {args.dwells} dwells every "
-            f"{REVISIT_S:g} s (seed {args.seed}); GOSPA c = {GOSPA_C_M:g} m, p = {GOSPA_P:g}, alpha = {GOSPA_ALPHA:g}; "
-            f"{platform.processor() or platform.machine()}"
+            f"Tracking {N_TARGETS} targets (SITL motion: 5-15 m/s, some hide 30 s), {args.false_alarms} false alarms "
+            f"per dwell ({n_mean:.0f} detections per dwell), the SITL's radar (pd {RADAR.pd:g}, every "
+            f"{RADAR.revisit_s:g} s), {args.dwells} dwells (seed {args.seed}); GOSPA c = {GOSPA_C_M:g} m, "
+            f"p = {GOSPA_P:g}, alpha = {GOSPA_ALPHA:g}; {platform.processor() or platform.machine()}"
         )
     )
     for col in ("tracker", "mean ms / update", "worst ms", "GOSPA mean (m)", "tracks (true 200)", "id switches"):

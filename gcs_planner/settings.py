@@ -540,7 +540,15 @@ class TrackerSettings:
         Expected false alarms per square kilometre per dwell.
     confirm_m, confirm_n : int
         A tentative track is confirmed with ``confirm_m`` detections within its
-        first ``confirm_n`` dwells, and deleted once it can no longer reach that.
+        first ``confirm_n`` dwells and a score of at least ``confirm_score``;
+        it is deleted once it can no longer reach that.
+    confirm_score : float, nats
+        The track score (log-likelihood ratio of "a target" against "clutter
+        that lined up", summed over the track's dwells: ``ln(pd g / lambda)``
+        for a detection of likelihood ``g``, ``ln(1 - pd)`` for a miss;
+        Blackman & Popoli 1999, sec. 6.2) a tentative track needs to be
+        confirmed: Wald's sequential test confirms clutter with a probability
+        of about ``exp(-confirm_score)``.
     coast_s : float, s
         A confirmed track not detected for this long (feed time) is deleted;
         until then it coasts (predicted, its covariance growing) and is reported.
@@ -566,8 +574,9 @@ class TrackerSettings:
     clutter_per_km2: float = 100.0
     confirm_m: int = 3
     confirm_n: int = 5
+    confirm_score: float = 3.0
     coast_s: float = 30.0
-    process_noise_m2_s3: float = 1.0
+    process_noise_m2_s3: float = 0.1
     initial_speed_sigma_m_s: float = 10.0
     range_rate: Literal["update", "gate", "ignore"] = "update"
     feed_position_sigma_m: float = 5.0

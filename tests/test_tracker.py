@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from scipy.optimize import linear_sum_assignment
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -118,7 +119,7 @@ def test_id_bearing_report_always_updates_its_track(ids, seed, with_velocity):
 def _crossing(seed: int, n_dwells: int = 24, n_clutter: int = 10, use_rr: bool = True):
     """Two pairs of targets crossing at right angles (at 60 s and 80 s) in a 400 x 400 m area, with clutter.
 
-    Returns per dwell the estimates and the distances (tracks x targets).
+    Returns per dwell the estimates, the distances (tracks x targets) and the true positions.
     """
     rng = np.random.default_rng(seed)
     meet = np.array([[150.0, 200.0], [150.0, 200.0], [280.0, 120.0], [280.0, 120.0]])
@@ -136,29 +137,41 @@ def _crossing(seed: int, n_dwells: int = 24, n_clutter: int = 10, use_rr: bool =
         tr.update(_dwell(t, z, rr=rr))
         e = tr.estimates(t)
         d = np.linalg.norm(e.positions_m[:, None, :] - p[None, :, :], axis=2)
-        out.append((e, d))
+        out.append((e, d, p))
     return out
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: the tracker loses or swaps targets at these crossings and confirms clutter that lines up (see the issue 16 tracker report)")
+def _matches(d: np.ndarray, cutoff_m: float = 25.0) -> tuple[np.ndarray, np.ndarray]:
+    """Tracks matched to targets one to one (minimum total distance, pairs under ``cutoff_m`` only), as GOSPA does."""
+    c = np.minimum(d, cutoff_m)
+    rows, cols = linear_sum_assignment(c)
+    ok = d[rows, cols] < cutoff_m
+    return rows[ok], cols[ok]
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize(("use_rr", "n_clutter"), [(True, 10), (False, 2)])
 def test_crossing_targets_in_clutter_keep_their_identities(seed, use_rr, n_clutter):
+    # identity is judged only where the targets can be told apart: at the dwell of a crossing two
+    # targets stand within a metre of each other and no measurement says which is which (what
+    # must hold is that each track is back on its own target at the next dwell, 40 m apart)
     owner: dict[int, int] = {}
-    for k, (e, d) in enumerate(_crossing(seed, use_rr=use_rr, n_clutter=n_clutter)):
+    for k, (e, d, p) in enumerate(_crossing(seed, use_rr=use_rr, n_clutter=n_clutter)):
+        rows, cols = _matches(d)
         if k >= 4:
-            on_target = d.min(axis=1) < 25.0
-            assert len(set(np.argmin(d[on_target], axis=1).tolist())) == 4, f"dwell {k}: a target has no track"
-        for row, tid in enumerate(e.ids.tolist()):
-            truth = int(np.argmin(d[row]))
-            if d[row, truth] < 25.0:
-                assert owner.setdefault(tid, truth) == truth, f"dwell {k}: track {tid} switched from target {owner[tid]} to {truth}"
+            assert len(cols) == 4, f"dwell {k}: targets {sorted(set(range(4)) - set(cols.tolist()))} have no track"
+        sep = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(4) * 1e9
+        for row, truth in zip(rows.tolist(), cols.tolist(), strict=True):
+            if sep[truth].min() < 10.0:
+                continue
+            tid = int(e.ids[row])
+            assert owner.setdefault(tid, truth) == truth, f"dwell {k}: track {tid} switched from target {owner[tid]} to {truth}"
+        assert len(set(owner)) == 4 or k < 4, f"dwell {k}: {len(set(owner))} track ids for 4 targets"
 
 
-@pytest.mark.xfail(strict=True, reason="known: clutter that lines up confirms a few false tracks (M of N 3/5); see issue 16 report")
 @pytest.mark.parametrize("seed", [1, 2])
 def test_crossing_targets_in_clutter_track_count_equals_true_count(seed):
-    for k, (e, _d) in enumerate(_crossing(seed, use_rr=True, n_clutter=10)):
+    for k, (e, _d, _p) in enumerate(_crossing(seed, use_rr=True, n_clutter=10)):
         if k >= 4:  # confirmed by then (3 of 5)
             assert len(e) == 4, f"dwell {k}: {len(e)} tracks for 4 targets"
 
@@ -191,7 +204,6 @@ def test_out_of_order_dwell_is_refused_and_counted():
     assert tr.out_of_order_dwells == 1 and len(tr) == 1 and tr.time_s == 10.0
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: with 3 of 5 and q = 1 m^2/s^3, clutter of 120 per km^2 confirms dozens of false tracks without range rates")
 def test_tentative_tracks_from_clutter_are_deleted_and_not_reported():
     rng = np.random.default_rng(5)
     tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=30 / 0.25))

@@ -480,6 +480,7 @@ _Tracker = _settings(
     clutter_per_km2=NonNegReal,
     confirm_m=Annotated[int, Field(strict=True, ge=1, le=50)],
     confirm_n=Annotated[int, Field(strict=True, ge=1, le=50)],
+    confirm_score=Real,
     coast_s=NonNegReal,
     process_noise_m2_s3=PositiveReal,
     initial_speed_sigma_m_s=PositiveReal,

@@ -26,8 +26,19 @@ A constant-velocity Kalman filter per track in local ENU metres (state
 - **initiation**: every detection left unassigned starts a tentative track at
   its position with a wide velocity prior (``initial_speed_sigma_m_s``),
   narrowed along the line of sight by the range rate; confirmation M of N
-  (``confirm_m`` detections within the first ``confirm_n`` dwells), deletion
-  of a tentative track once it can no longer reach M;
+  (``confirm_m`` detections within the first ``confirm_n`` dwells) *and* a
+  track score of at least ``confirm_score``; deletion of a tentative track
+  that has not made it by its ``confirm_n``-th dwell.  The score is the
+  sequential log-likelihood ratio of "a target" against "clutter that lined
+  up" (Blackman & Popoli 1999, sec. 6.2; Wald's test): ``ln(pd g / lambda)``
+  per detection of likelihood ``g`` under the track's prediction (range rate
+  included), ``ln(1 - pd)`` per miss.  M of N alone confirms clutter that lines
+  up: a new track's wide gate nearly always holds a second false alarm and
+  the spread of its prediction often a third; the score tells them apart,
+  since clutter falls anywhere in a gate and a target's detections near its
+  prediction (measured in ``benchmarks/tracker.py`` and the tests: 41 false
+  confirmed tracks in 20 dwells of 120 false alarms per km^2 with 3 of 5
+  alone, none with the score);
 - **coasting**: a confirmed track that is not detected (a target that stops
   and hides from the radar) is predicted on with a growing covariance and
   still reported, flagged coasting, for ``coast_s`` of feed time; then deleted.
@@ -237,6 +248,7 @@ class MultiTargetTracker:
         self._misses = np.zeros(0, np.int64)  # dwells in a row without a detection
         self._confirmed = np.zeros(0, bool)
         self._feed = np.zeros(0, bool)
+        self._score = np.zeros(0)  # the track's log-likelihood ratio, target against clutter (sequential test)
 
     def __len__(self) -> int:
         """Tracks held, tentative ones included."""
@@ -303,8 +315,9 @@ class MultiTargetTracker:
         hit[updated] = True
         hit[n_old:] = True  # started by a feed id in this dwell
         if len(anon):
-            hit_anon, starts = self._associate(dwell, anon, eligible=~hit, t=t)
+            hit_anon, starts, gain = self._associate(dwell, anon, eligible=~hit, t=t)
             hit[hit_anon] = True
+            self._score[hit_anon] += gain
             self._start(dwell, starts, t)
         hit = np.concatenate([hit, np.ones(len(self._ids) - len(hit), bool)])
         # M of N: tracks that were there before this dwell and are the tracker's own
@@ -314,9 +327,10 @@ class MultiTargetTracker:
         self._hits[old & hit] += 1
         self._misses[old & hit] = 0
         self._misses[old & ~hit] += 1
-        self._confirmed |= self._hits >= st.confirm_m
+        self._score[old & ~hit] += math.log(1.0 - st.detection_probability)
+        self._confirmed |= (self._hits >= st.confirm_m) & (self._score >= st.confirm_score)
         slack = st.confirm_n - st.confirm_m
-        dead = ~self._confirmed & (self._age - self._hits > slack)
+        dead = ~self._confirmed & ((self._age - self._hits > slack) | (self._age >= st.confirm_n))
         # a young track (fewer than confirm_n detections) missed more than the M-of-N slack in a row
         # is more likely clutter that happened to line up than a target: it does not coast
         dead |= self._confirmed & ~self._feed & (self._hits < st.confirm_n) & (self._misses > slack)
@@ -326,7 +340,7 @@ class MultiTargetTracker:
     # ------------------------------------------------------------------ internals
 
     def _keep(self, mask: np.ndarray) -> None:
-        for name in ("_ids", "_x", "_p", "_t_update", "_hits", "_age", "_misses", "_confirmed", "_feed"):
+        for name in ("_ids", "_x", "_p", "_t_update", "_hits", "_age", "_misses", "_confirmed", "_feed", "_score"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _append(self, ids: np.ndarray, x: np.ndarray, p: np.ndarray, t: float, *, confirmed: bool, feed: bool) -> None:
@@ -340,6 +354,7 @@ class MultiTargetTracker:
         self._misses = np.concatenate([self._misses, np.zeros(k, np.int64)])
         self._confirmed = np.concatenate([self._confirmed, np.full(k, confirmed)])
         self._feed = np.concatenate([self._feed, np.full(k, feed)])
+        self._score = np.concatenate([self._score, np.zeros(k)])
 
     def _new_ids(self, k: int) -> np.ndarray:
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
@@ -420,16 +435,18 @@ class MultiTargetTracker:
             nu[rr_ok, 2] = rr[rr_ok] - hv[rr_ok]
         return nu, h, r
 
-    def _associate(self, dwell: Dwell, anon: np.ndarray, *, eligible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def _associate(self, dwell: Dwell, anon: np.ndarray, *, eligible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """GNN of the id-less detections ``anon`` to the ``eligible`` tracks; updates the assigned ones.
 
-        Returns the indices of the tracks updated and the detections (rows of
-        the dwell) left to start tracks.
+        Returns the indices of the tracks updated, the detections (rows of the
+        dwell) left to start tracks, and the updated tracks' score increments
+        ``ln(pd g / lambda)`` (``g`` the detection's likelihood under the track's
+        prediction, ``lambda`` the clutter density).
         """
         st = self.settings
         tracks = np.flatnonzero(eligible)
         if not len(tracks):
-            return np.zeros(0, np.int64), anon
+            return np.zeros(0, np.int64), anon, np.zeros(0)
         rr_all, sig_all, ok_all = self._range_rates(dwell, anon)
         r_pos = self._position_cov(dwell, anon)
         det_p = dwell.positions_m[anon]
@@ -438,7 +455,7 @@ class MultiTargetTracker:
         hits = cKDTree(det_p).query_ball_point(self._x[tracks, :2], radius, return_sorted=False)
         counts = np.fromiter(map(len, hits), np.int64, len(hits))
         if not counts.sum():
-            return np.zeros(0, np.int64), anon
+            return np.zeros(0, np.int64), anon, np.zeros(0)
         ti = np.repeat(np.arange(len(tracks)), counts)  # index into tracks
         dj = np.fromiter(itertools.chain.from_iterable(hits), np.int64, int(counts.sum()))  # index into anon
         # the position's Mahalanobis distance bounds the full one from below: a cheap first cut
@@ -457,8 +474,9 @@ class MultiTargetTracker:
         good = (d2 <= gate) & (cost < 0.0)
         ti, dj, cost = ti[good], dj[good], cost[good]
         if not len(ti):
-            return np.zeros(0, np.int64), anon
-        at, ad = _gnn(ti, dj, cost, len(tracks), len(anon))
+            return np.zeros(0, np.int64), anon, np.zeros(0)
+        sel = _gnn(ti, dj, cost, len(tracks), len(anon))
+        at, ad = ti[sel], dj[sel]
         # update the assigned tracks
         tr = tracks[at]
         x, p = self._x[tr], self._p[tr]
@@ -468,7 +486,7 @@ class MultiTargetTracker:
         self._t_update[tr] = t
         free = np.ones(len(anon), bool)
         free[ad] = False
-        return tr, anon[free]
+        return tr, anon[free], math.log(1.0 - st.detection_probability) - 0.5 * cost[sel]
 
     def _start(self, dwell: Dwell, rows: np.ndarray, t: float) -> None:
         """Tentative tracks at the detections ``rows``: a wide velocity prior, narrowed along the line of sight by the range rate."""
@@ -492,20 +510,20 @@ class MultiTargetTracker:
         self._append(self._new_ids(k), x, p, t, confirmed=st.confirm_m <= 1, feed=False)
 
 
-def _gnn(ti: np.ndarray, dj: np.ndarray, cost: np.ndarray, n_t: int, n_d: int) -> tuple[np.ndarray, np.ndarray]:
+def _gnn(ti: np.ndarray, dj: np.ndarray, cost: np.ndarray, n_t: int, n_d: int) -> np.ndarray:
     """Global nearest neighbour on gated pairs (track ``ti``, detection ``dj``, ``cost < 0``; a miss costs 0).
 
     The pairs fall into independent clusters (connected components of the
     bipartite gating graph): a cluster of one pair is that pair; each other is
     solved with ``linear_sum_assignment`` on its own small matrix.
-    Returns the assigned tracks and detections.
+    Returns the indices of the assigned pairs (into ``ti``, ``dj``, ``cost``).
     """
     g = coo_matrix((np.ones(len(ti)), (ti, n_t + dj)), shape=(n_t + n_d, n_t + n_d))
     _, label = connected_components(g, directed=False)
     comp = label[ti]
     size = np.bincount(comp, minlength=label.max() + 1)
     single = size[comp] == 1
-    out_t, out_d = [ti[single]], [dj[single]]
+    out = [np.flatnonzero(single)]
     multi = np.flatnonzero(~single)
     if len(multi):
         order = multi[np.argsort(comp[multi], kind="stable")]
@@ -516,10 +534,11 @@ def _gnn(ti: np.ndarray, dj: np.ndarray, cost: np.ndarray, n_t: int, n_d: int) -
             nr, nc = len(rows), len(cols)
             c = np.full((nr, nc + nr), 1e12)
             c[ri, ci] = cost[block]
+            pair = np.full((nr, nc), -1, np.int64)
+            pair[ri, ci] = block
             c[np.arange(nr), nc + np.arange(nr)] = 0.0  # the track's miss
             a, b = linear_sum_assignment(c)
             real = b < nc
-            real &= c[a, b] < 0.0
-            out_t.append(rows[a[real]])
-            out_d.append(cols[b[real]])
-    return np.concatenate(out_t), np.concatenate(out_d)
+            real[real] &= c[a[real], b[real]] < 0.0
+            out.append(pair[a[real], b[real]])
+    return np.concatenate(out)
