@@ -255,7 +255,7 @@ class Simulation:
             if settings.gmti.model == "radar":
                 from .radar import GmtiRadar
 
-                self.radar = GmtiRadar(settings=settings.gmti, area=scenario.area, los=los_fn)
+                self.radar = GmtiRadar(settings=settings.gmti, area=scenario.area, los=los)
             else:
                 self.gmti = GmtiSensor(settings.gmti, scenario.area, o)
         self._world_every = max(1, round(settings.rate_hz / settings.targets.update_hz))

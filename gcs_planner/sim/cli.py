@@ -88,6 +88,7 @@ def montecarlo_settings(args: argparse.Namespace, scenario: Scenario, runtime: R
         snapshots=args.snapshots,
         sitl=runtime.sitl,  # the run's trigger is evasion_trigger above (run_map puts it into the world's settings)
         circle_tolerance_m=runtime.daemon.circle_tolerance_m,
+        tracker=runtime.tracks.tracker,
     )
 
 

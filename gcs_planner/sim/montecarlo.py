@@ -18,16 +18,19 @@ maps are spread over workers):
 * the aircraft: :class:`sitl.sim.Simulation` without MAVLink links (its
   dynamics, guidance and autopilot), starting at the configured poses with
   random headings (the paper: "chosen randomly");
-* the GMTI sensor (:class:`sitl.gmti.GmtiSensor`) scans the population every
-  second; its records are the only thing the planner sees.
+* the GMTI sensor, as ``sitl.gmti.model`` says: the legacy sensor
+  (:class:`sitl.gmti.GmtiSensor`, track ids and full velocities, every second)
+  or the radar (:class:`sitl.radar.GmtiRadar`: no ids, range rates, building
+  shadows, the minimum detectable velocity, every ``revisit_s``); its reports
+  are the only thing the planner sees.
 
-Every ``regroup_period_s`` the records of the last ``timeout_s`` seconds go
-through the feed's wire format (JSON lines, :func:`gcs_planner.tracks.gmti.parse_line`)
-into a :class:`~gcs_planner.tracks.table.TrackTable`, and
-:func:`~gcs_planner.planning.pipeline.build_plan` plans.  Feeding only that
-window gives the table it would hold if fed every scan: every GMTI report
-carries a track id, and after pruning a table holds exactly the tracks
-reported in the last ``timeout_s`` with their newest report.
+Every scan goes through the feed's wire format (JSON lines,
+:func:`gcs_planner.tracks.gmti.parse_line`, then
+:func:`~gcs_planner.tracks.gmti.dwell_from_records`) into the multi-target
+tracker (:class:`~gcs_planner.tracks.tracker.MultiTargetTracker`, the
+config's ``tracks.tracker``) as in the daemon; every second the cameras are
+pointed from its tracks predicted to now, and every ``regroup_period_s``
+:func:`~gcs_planner.planning.pipeline.build_plan` plans from them.
 
 Guidance ``mission``: each plan's mission (ArduPilot flavour) is validated
 item by item as the SITL's mission server does (:func:`sitl.mission.item_from_message`),
@@ -72,7 +75,6 @@ __all__ = ["MapResult", "StageClock", "map_seed_sequence", "run_map"]
 import dataclasses
 import io
 import math
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -82,7 +84,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from gcs_planner.errors import GcsPlannerError
-from gcs_planner.geo import course_rad_to_heading_deg, geodetic_to_enu
+from gcs_planner.geo import course_rad_to_heading_deg
 from gcs_planner.mavlink.link import mavlink2 as _m
 from gcs_planner.model import Airframe, Area, Building, Gimbal, Plan, Tracks, VehicleState
 from gcs_planner.scenario import Scenario
@@ -97,11 +99,13 @@ from gcs_planner.sim.metrics import SeparationMeasure, separation_measure
 from gcs_planner.planning.gimbal import (
     GimbalCommand, attitude_boresight, command_from_boresight, initial_attitude, slew, vectors_from_pitch_yaw,
 )
-from gcs_planner.tracks.gmti import Detection, parse_line, split_lines
-from gcs_planner.tracks.table import TrackReport, TrackTable
+from gcs_planner.tracks.dwell import Dwell
+from gcs_planner.tracks.gmti import Detection, ScanEnd, dwell_from_records, parse_line, split_lines
+from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.autopilot import MODES
 from sitl.dynamics import G_M_S2
-from sitl.gmti import GmtiSensor, encode_records
+from sitl.gmti import GmtiSensor, dwell_records, encode_records
+from sitl.radar import GmtiRadar
 from sitl.mission import item_from_message
 from sitl.sim import GroundTruth, Simulation
 from sitl.world import World
@@ -221,36 +225,12 @@ def _vehicles(base: Scenario, rng: np.random.Generator, random_headings: bool) -
 # --------------------------------------------------------------------------- GMTI ingest
 
 
-def _reports(records: list[dict[str, Any]], origin: Any) -> list[TrackReport]:
-    """Records through the feed's wire format into track reports (the planner's ingest)."""
-    dets = [
-        d
-        for chunk in encode_records(records)
-        for line in split_lines(chunk)
-        if isinstance(d := parse_line(line), Detection)
-    ]
-    if not dets:
-        return []
-    lat = np.array([d.lat_deg for d in dets])
-    lon = np.array([d.lon_deg for d in dets])
-    e, n, _ = geodetic_to_enu(lat, lon, np.zeros(len(dets)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
-    e, n = np.atleast_1d(e), np.atleast_1d(n)
-    return [
-        TrackReport(t_s=d.t_s, track_id=d.track_id, position_m=(float(x), float(y)), velocity_m_s=(d.ve_m_s, d.vn_m_s))
-        for d, x, y in zip(dets, e.tolist(), n.tolist(), strict=True)
-    ]
-
-
-def _scan_picture(records: list[dict[str, Any]], origin: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The latest scan's detections as arrays (track ids (m,), ENU xy (m, 2)) for the gimbals."""
-    det = [r for r in records if r.get("kind") == "detection"]
-    if not det:
-        return np.zeros(0, np.int64), np.zeros((0, 2))
-    ids = np.array([r["id"] for r in det], np.int64)
-    lat = np.array([r["lat_deg"] for r in det])
-    lon = np.array([r["lon_deg"] for r in det])
-    e, n, _ = geodetic_to_enu(lat, lon, np.zeros(len(det)), lat0_deg=origin.lat_deg, lon0_deg=origin.lon_deg, alt0_m=origin.alt_m)
-    return ids, np.column_stack([np.atleast_1d(e), np.atleast_1d(n)])
+def _dwell(records: list[dict[str, Any]], origin: Any) -> Dwell:
+    """One scan's records through the feed's wire format into a dwell (the planner's ingest)."""
+    parsed = [parse_line(line) for chunk in encode_records(records) for line in split_lines(chunk)]
+    dets = [d for d in parsed if isinstance(d, Detection)]
+    [end] = [d for d in parsed if isinstance(d, ScanEnd)]
+    return dwell_from_records(dets, end, origin)
 
 
 # --------------------------------------------------------------------------- plan -> aircraft
@@ -482,10 +462,11 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
         buildings=buildings, area=world_area, camera=camera, tracks=population, settings=target_settings,
         los=ctx.los.blocked, rng=rng_world, camera_los=ctx.los,
     )
-    gmti = GmtiSensor(settings.sitl.gmti, area, scenario.origin)
-    table = TrackTable()
-    window_s = table.settings.timeout_s
-    scans: deque[tuple[float, list[dict[str, Any]]]] = deque()
+    g = settings.sitl.gmti
+    radar = GmtiRadar(settings=g, area=area, los=ctx.los.blocked) if g.model == "radar" else None
+    gmti = GmtiSensor(g, area, scenario.origin) if radar is None else None
+    tracker = MultiTargetTracker(settings.tracker)
+    next_scan_s, scan_no = 0.0, 0
 
     n_sec = settings.seconds
     n_t = n_sec + 1
@@ -540,17 +521,21 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
                 world.step(np.column_stack([st.x_m, st.y_m, st.alt_m]), sim.now_s, 1.0 / sub, boresight=boresight[0])
         stages.start("gmti")
         tgt = world.targets
-        records = gmti.scan(now, tgt.ids, tgt.positions_m, tgt.velocities_m_s, rng_gmti)
-        scans.append((now, records))
-        while scans and scans[0][0] < now - window_s:
-            scans.popleft()
-        det_ids, det_xy = _scan_picture(records, scenario.origin)
+        if now + 1e-9 >= next_scan_s:
+            next_scan_s += g.scan_period_s
+            if radar is not None:
+                records = dwell_records(radar.dwell(now, tgt.positions_m, tgt.velocities_m_s, rng_gmti), scan_no, scenario.origin)
+                scan_no += 1
+            else:
+                assert gmti is not None
+                records = gmti.scan(now, tgt.ids, tgt.positions_m, tgt.velocities_m_s, rng_gmti)
+            tracker.update(_dwell(records, scenario.origin))
+        # the picture the cameras are pointed from and the planner plans from: the tracker's, predicted to now
+        picture = tracker.tracks(now)
+        det_ids, det_xy = picture.ids, picture.positions_m
         truth = sim.truth()
         if k % regroup == 0:
-            for t_scan, recs in scans:
-                table.update(_reports(recs, scenario.origin))
-            table.prune(now)
-            tracks = table.tracks(now)
+            tracks = picture
             wind = sim.wind_m_s
             states = tuple(
                 replace(
@@ -563,7 +548,6 @@ def run_map(base: Scenario, settings: MonteCarloSettings, index: int, *, clock: 
                 )
                 for i, v in enumerate(sim.vehicles)
             )
-            scans.clear()
             stages.start("planning")
             try:
                 plan = build_plan(tracks, states, scenario, rng=rng_plan, clock=clock, context=ctx, previous=plan,

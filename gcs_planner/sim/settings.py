@@ -13,7 +13,7 @@ __all__ = ["EvasionTrigger", "Guidance", "MonteCarloSettings", "RandomCitySpec"]
 from dataclasses import dataclass, field
 from typing import Literal
 
-from gcs_planner.settings import DaemonSettings
+from gcs_planner.settings import DaemonSettings, TrackerSettings
 from sitl.settings import SitlSettings
 
 Guidance = Literal["mission", "tree"]
@@ -86,6 +86,9 @@ class MonteCarloSettings:
     circle_tolerance_m : float, m
         The config's ``daemon.circle_tolerance_m``: a new plan's circle this
         close to the flown one is not uploaded again (as the daemon does).
+    tracker : TrackerSettings
+        The config's ``tracks.tracker``: the multi-target tracker between the
+        GMTI feed and the planner, as in the daemon.
     """
 
     maps: int = 100
@@ -102,6 +105,7 @@ class MonteCarloSettings:
     snapshots: int = 3
     sitl: SitlSettings = field(default_factory=SitlSettings)
     circle_tolerance_m: float = DaemonSettings().circle_tolerance_m
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
     @property
     def seconds(self) -> int:
