@@ -66,7 +66,7 @@ def test_bad_inputs() -> None:
 def _final_errors_deg(keep: bool, index: int) -> np.ndarray:
     base = load_scenario(PAPER)
     base = replace(base, planner=replace(base.planner, loiter=replace(base.planner.loiter, phase_keeping=keep)))
-    r = run_map(base, MonteCarloSettings(maps=index + 1, minutes=5.0, seed=1, snapshots=index + 1), index,
+    r = run_map(base, MonteCarloSettings(maps=index + 1, minutes=5.0, seed=1, snapshots=index + 1, evasion_trigger="nadir"), index,
                 clock=lambda: 0.0)
     [(center, radius, group)] = r.snapshot["circles"]
     assert group == -2
@@ -80,7 +80,8 @@ def _final_errors_deg(keep: bool, index: int) -> np.ndarray:
 @pytest.mark.slow
 @pytest.mark.integration
 def test_phase_keeping_spaces_a_bunched_fleet_in_the_closed_loop() -> None:
-    # map 3 of seed 1: two aircraft join the shared circle together (about 45 deg off their slots)
+    # map 3 of seed 1, targets fleeing the nadir camera (as when this map was picked): two aircraft join the shared
+    # circle together (about 55 deg off their slots)
     assert _final_errors_deg(False, 3).max() > 30.0
     assert _final_errors_deg(True, 3).max() < 10.0
 
