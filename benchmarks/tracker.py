@@ -1,33 +1,41 @@
 """Tracker benchmark: this project's vectorised tracker against a Stone Soup GNN tracker,
 in one process, on the same simulated radar dwells.
 
-    python benchmarks/tracker.py                 # 24 dwells (120 s), seed 0 (Stone Soup: minutes)
-    python benchmarks/tracker.py --dwells 20     # shorter
-    pip install -e '.[bench]'                    # Stone Soup (skipped with a note when missing)
+    pip install -e '.[bench]'                                   # Stone Soup (skipped with a note when missing)
+    nice -n -5 python benchmarks/tracker.py --stone-soup-dwells 12   # the README's table (Stone Soup: minutes)
+    python benchmarks/tracker.py --no-stone-soup                # ours only, seconds
+    python benchmarks/tracker.py --false-alarms 0               # the SITL's default clutter (1 per km^2) is ~0.35
 
-The scene (seeded): 200 targets moving in a 500 x 700 m area at 3-12 m/s,
-turning now and then (a right angle, as at a street corner) and bouncing off
-the edges; some stop for 20-60 s.  A stand-off radar 20 km west of the area
-at 8,000 m scans it every 5 s: a target is detected with probability 0.9 when
-its radial speed is above 1.5 m/s (a stopped target is not), with a
-radar-like elongated error (10 m along the line of sight, 20 m across it: 1
-mrad of azimuth at 20 km) and a range rate with a 0.5 m/s error; 50 false
-alarms per dwell fall uniformly over the area (range rates uniform in +-30 m/s).
+The scene (seeded) is the SITL's: the paper's area (500 x 700 m, configs/paper.yaml)
+with its 200 targets, moved by the SITL's own target model
+(:class:`sitl.world.World`, no buildings): each wanders from goal to random
+goal at a cruise speed drawn in 5-15 m/s; now and then (rate 1/300 s, a random
+stand-in for "a camera saw it") one dashes off at 20 m/s and hides for 30 s
+(stopped).  The radar is the SITL's (:class:`sitl.radar.GmtiRadar` with
+``sitl.gmti`` defaults, no buildings to shadow): a platform on a racetrack 20
+km south at 8,000 m, a dwell every 5 s, pd 0.9, MDV 1.5 m/s (stopped and
+tangentially moving targets are not detected), 10 m of range, 1 mrad of
+azimuth (about 21 m across the line of sight), 0.5 m/s of range rate; false
+alarms ``--false-alarms`` per dwell on average (Poisson, uniform over the
+area; default 50, the issue's budget case).
 
-Both trackers take every dwell: ours (gcs_planner.tracks.tracker, with the
-range rate as a measurement, as a gate term only, and ignored) and Stone Soup
-built from its components (constant-velocity transition model, Kalman
-predictor and updater, Mahalanobis-gated GNN with 2-D assignment (its KD-tree
-GNN refuses detections with measurement models of their own, as a radar's
-are), a
+Rows: ours (gcs_planner.tracks.tracker with its defaults, told the scene's
+clutter density and pd; the range rate as a measurement, as a gate term
+only, and ignored; and with the two opt-in keys maneuver_noise_m2_s3 and
+stop_probability), Stone Soup built from its components (constant-velocity
+transition model with our process noise, Kalman predictor and updater,
+Mahalanobis-gated GNN with 2-D assignment (its KD-tree GNN refuses
+detections with measurement models of their own, as a radar's are), a
 multi-measurement initiator confirming on 3 detections, deletion 30 s after
-the last update): Stone Soup uses positions only.
+the last update; positions only), and two references: the dwell's
+detections taken as tracks, and no tracks at all.
 
-Printed, one row per tracker: the mean and worst wall time of one update;
-GOSPA (c = 25 m, p = 2, alpha = 2) against every target, stopped ones
-included, mean over the dwells after the first 5; the mean confirmed track
-count against the true count; identity switches (a target's GOSPA-assigned
-track changing from one id to another).
+Printed, one row each: the mean and worst wall time of one update (update
+plus estimates; the machine's load is noise in them); GOSPA (c = 25 m, p = 2,
+alpha = 2) against every target, stopped ones included, mean over the
+dwells after the first 5; the mean reported track count (confirmed and
+coasting) against the true 200; identity switches (a target's GOSPA-assigned
+track changing from one id to another, summed over the targets and dwells).
 """
 
 from __future__ import annotations
@@ -109,7 +117,7 @@ class Result:
     times_ms: list[float]
     gospa_m: list[float]
     counts: list[int]
-    switches: int
+    switches: int | None
 
 
 def _score(name: str, times_ms: list[float], outputs: list[tuple[np.ndarray, np.ndarray]], scans: list[Scan]) -> Result:
@@ -125,12 +133,21 @@ def _score(name: str, times_ms: list[float], outputs: list[tuple[np.ndarray, np.
     return Result(name=name, times_ms=times_ms, gospa_m=g_all[WARM_UP:], counts=counts[WARM_UP:], switches=switches)
 
 
+def run_reference(scans: list[Scan], kind: str) -> Result:
+    """The dwell's detections as tracks (``"detections"``), or no tracks (``"none"``)."""
+    outputs = []
+    for scan in scans:
+        pos = scan.dwell.positions_m if kind == "detections" else np.zeros((0, 2))
+        outputs.append((np.arange(len(pos)), pos))
+    r = _score(f"reference: {'the dwell' + chr(39) + 's detections' if kind == 'detections' else 'no tracks'}",
+               [math.nan] * len(scans), outputs, scans)
+    return replace(r, switches=None)
+
+
 def tracker_settings(false_alarms: int = N_FALSE, **overrides) -> TrackerSettings:
     """The tracker's defaults, told the scene's clutter density and pd (as a user would configure them)."""
-    return replace(
-        TrackerSettings(), coast_s=COAST_S, clutter_per_km2=false_alarms / AREA_KM2, detection_probability=RADAR.pd,
-        **overrides,
-    )
+    scene = {"coast_s": COAST_S, "clutter_per_km2": false_alarms / AREA_KM2, "detection_probability": RADAR.pd}
+    return replace(TrackerSettings(), **{**scene, **overrides})
 
 
 def run_ours(scans: list[Scan], settings: TrackerSettings, name: str) -> Result:
@@ -222,6 +239,9 @@ def main() -> None:
         run_ours(scans, replace(st, range_rate=mode), f"gcs_planner (range rate: {mode})")
         for mode in ("update", "gate", "ignore")
     ]
+    tuned = replace(st, maneuver_noise_m2_s3=20.0, stop_probability=0.1)
+    results.append(run_ours(scans, tuned, "gcs_planner (maneuver_noise_m2_s3 20, stop_probability 0.1)"))
+    results += [run_reference(scans, "detections"), run_reference(scans, "none")]
     console = Console()
     if not args.no_stone_soup:
         ss = scans[: args.stone_soup_dwells] if args.stone_soup_dwells else scans
@@ -243,10 +263,12 @@ def main() -> None:
     for col in ("tracker", "mean ms / update", "worst ms", "GOSPA mean (m)", "tracks (true 200)", "id switches"):
         table.add_column(col, justify="right" if col != "tracker" else "left")
     for r in results:
+        timed = not np.isnan(r.times_ms).all()
         table.add_row(
-            r.name, f"{np.mean(r.times_ms):.1f}", f"{np.max(r.times_ms):.1f}", f"{np.mean(r.gospa_m):.1f}",
-            f"{np.mean(r.counts):.0f}", str(r.switches),
+            r.name, f"{np.mean(r.times_ms):.1f}" if timed else "-", f"{np.max(r.times_ms):.1f}" if timed else "-",
+            f"{np.mean(r.gospa_m):.1f}", f"{np.mean(r.counts):.0f}", "-" if r.switches is None else str(r.switches),
         )
+    console = Console(width=max(console.width, 150))
     console.print(table)
 
 

@@ -577,6 +577,8 @@ class TrackerSettings:
     confirm_score: float = 3.0
     coast_s: float = 30.0
     process_noise_m2_s3: float = 0.1
+    maneuver_noise_m2_s3: float = 0.0
+    stop_probability: float = 0.0
     initial_speed_sigma_m_s: float = 10.0
     range_rate: Literal["update", "gate", "ignore"] = "update"
     feed_position_sigma_m: float = 5.0

@@ -298,8 +298,9 @@ class MultiTargetTracker:
             self.out_of_order_dwells += 1
             return
         st = self.settings
+        dt_s = t - self._t_last if self.dwells else 0.0
         if self.dwells:
-            self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), t - self._t_last), st.process_noise_m2_s3)
+            self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), dt_s), st.process_noise_m2_s3)
         self._t_last = t
         self.dwells += 1
         expired = self._confirmed & (t - self._t_update > st.coast_s)
@@ -318,6 +319,10 @@ class MultiTargetTracker:
             hit_anon, starts, gain = self._associate(dwell, anon, eligible=~hit, t=t)
             hit[hit_anon] = True
             self._score[hit_anon] += gain
+            if st.maneuver_noise_m2_s3 > 0 and len(starts) and dt_s > 0:
+                hit_m, starts, gain = self._associate_maneuvering(dwell, starts, ~hit & self._confirmed[: len(hit)], t, dt_s)
+                hit[hit_m] = True
+                self._score[hit_m] += gain
             self._start(dwell, starts, t)
         hit = np.concatenate([hit, np.ones(len(self._ids) - len(hit), bool)])
         # M of N: tracks that were there before this dwell and are the tracker's own
@@ -328,6 +333,8 @@ class MultiTargetTracker:
         self._misses[old & hit] = 0
         self._misses[old & ~hit] += 1
         self._score[old & ~hit] += math.log(1.0 - st.detection_probability)
+        if st.stop_probability > 0.0:
+            self._stop(old & ~hit & self._confirmed)
         self._confirmed |= (self._hits >= st.confirm_m) & (self._score >= st.confirm_score)
         slack = st.confirm_n - st.confirm_m
         dead = ~self._confirmed & ((self._age - self._hits > slack) | (self._age >= st.confirm_n))
@@ -458,13 +465,20 @@ class MultiTargetTracker:
             return np.zeros(0, np.int64), anon, np.zeros(0)
         ti = np.repeat(np.arange(len(tracks)), counts)  # index into tracks
         dj = np.fromiter(itertools.chain.from_iterable(hits), np.int64, int(counts.sum()))  # index into anon
-        # the position's Mahalanobis distance bounds the full one from below: a cheap first cut
-        s2 = self._p[tracks[ti], :2, :2] + r_pos[dj]
-        dp = det_p[dj] - self._x[tracks[ti], :2]
+        # the position's and the range rate's Mahalanobis distances (marginals) bound the full one
+        # from below: cheap first cuts
+        xs, ps = self._x[tracks], self._p[tracks]
+        s2 = ps[ti, :2, :2] + r_pos[dj]
+        dp = det_p[dj] - xs[ti, :2]
         keep = _mahalanobis2(s2, dp) <= self._gate[3]
         ti, dj = ti[keep], dj[keep]
-        xt, pt = self._x[tracks[ti]], self._p[tracks[ti]]
         ok = ok_all[dj]
+        if ok.any():
+            hv, jac = _range_rate_row(xs[ti], np.asarray(dwell.sensor_m, float))
+            s_rr = np.einsum("ki,kij,kj->k", jac, ps[ti], jac) + sig_all[dj] ** 2
+            keep = ~ok | ((rr_all[dj] - hv) ** 2 <= self._gate[3] * s_rr)
+            ti, dj, ok = ti[keep], dj[keep], ok[keep]
+        xt, pt = xs[ti], ps[ti]
         nu, h, r = self._measurement(dwell, xt, anon[dj], rr_all[dj], sig_all[dj], ok)
         s = h @ pt @ h.transpose(0, 2, 1) + r
         d2, logdet = _mahalanobis3(s, nu)
@@ -487,6 +501,57 @@ class MultiTargetTracker:
         free = np.ones(len(anon), bool)
         free[ad] = False
         return tr, anon[free], math.log(1.0 - st.detection_probability) - 0.5 * cost[sel]
+
+    def _stop(self, missed: np.ndarray) -> None:
+        """Missed tracks: the target was missed, or it has stopped (and the radar cannot see a stopped target).
+
+        The two hypotheses' mixture, moment matched (negative information):
+        moving with weight ``w = (1 - pd)(1 - s) / ((1 - pd)(1 - s) + s)``
+        (``s`` = ``stop_probability``), stopped (velocity zero, position as
+        predicted) with ``1 - w``.  A target that hides is then coasted near
+        where it vanished rather than carried on at its last velocity.
+        """
+        if not missed.any():
+            return
+        st = self.settings
+        a = (1.0 - st.detection_probability) * (1.0 - st.stop_probability)
+        w = a / (a + st.stop_probability)
+        x, p = self._x[missed], self._p[missed]
+        v = x[:, 2:].copy()
+        # the position is the prediction's either way; the velocity is v (weight w) or 0
+        p[:, 2:, :2] *= w
+        p[:, :2, 2:] *= w
+        p[:, 2:, 2:] = w * p[:, 2:, 2:] + w * (1.0 - w) * np.einsum("ki,kj->kij", v, v)
+        x[:, 2:] *= w
+        self._x[missed], self._p[missed] = x, p
+
+    def _associate_maneuvering(
+        self, dwell: Dwell, rows: np.ndarray, eligible: np.ndarray, t: float, dt_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Second pass: confirmed tracks left without a detection, as targets that may have turned, against the detections left.
+
+        Their prediction's covariance is widened by the white-noise
+        acceleration of ``maneuver_noise_m2_s3`` over the revisit (a turn at a
+        street corner, a dash for cover, which the first pass's low process
+        noise does not cover); a detection taken updates the track from the
+        widened covariance, so its velocity follows the turn.  The pairs cost
+        what their (lower) likelihood says, so a detection that a
+        non-maneuvering track explains is already gone and clutter must still
+        beat a miss.  Returns as :meth:`_associate`.
+        """
+        tracks = np.flatnonzero(eligible & ~self._feed[: len(eligible)])
+        if not len(tracks):
+            return np.zeros(0, np.int64), rows, np.zeros(0)
+        saved = self._p[tracks].copy()
+        zero = np.zeros((len(tracks), 4))
+        _, widen = _predict(zero, np.zeros((len(tracks), 4, 4)), np.full(len(tracks), dt_s), self.settings.maneuver_noise_m2_s3)
+        self._p[tracks] += widen
+        mask = np.zeros(len(self._ids), bool)
+        mask[tracks] = True
+        hit, left, gain = self._associate(dwell, rows, eligible=mask, t=t)
+        missed = np.setdiff1d(tracks, hit)
+        self._p[missed] = saved[np.searchsorted(tracks, missed)]
+        return hit, left, gain
 
     def _start(self, dwell: Dwell, rows: np.ndarray, t: float) -> None:
         """Tentative tracks at the detections ``rows``: a wide velocity prior, narrowed along the line of sight by the range rate."""
