@@ -555,6 +555,17 @@ class TrackerSettings:
     process_noise_m2_s3 : float, m^2/s^3
         Power spectral density of the white-noise acceleration of the
         constant-velocity model.
+    maneuver_noise_m2_s3 : float, m^2/s^3
+        A second association pass for confirmed tracks the first left without
+        a detection: their prediction widened by a white-noise acceleration of
+        this spectral density (a turn at a street corner, a dash for cover);
+        0 turns it off.
+    stop_probability : float
+        On a confirmed track's miss, the prior probability that the target
+        has stopped (a GMTI radar sees no stopped target) rather than been
+        missed: the track's velocity is shrunk by the mixture of the two
+        (moment matched), so a target that hides is coasted near where it
+        vanished; 0 turns it off.
     initial_speed_sigma_m_s : float, m/s
         One-sigma velocity prior (each axis) of a track started from one detection.
     range_rate : {"update", "gate", "ignore"}
@@ -592,6 +603,10 @@ class TrackerSettings:
             raise ValueError(f"detection_probability {self.detection_probability:g} must be in (0, 1)")
         if not 1 <= self.confirm_m <= self.confirm_n:
             raise ValueError(f"confirm_m {self.confirm_m} must be between 1 and confirm_n ({self.confirm_n})")
+        if not 0.0 <= self.stop_probability < 1.0:
+            raise ValueError(f"stop_probability {self.stop_probability:g} must be in [0, 1)")
+        if self.maneuver_noise_m2_s3 < 0.0:
+            raise ValueError(f"maneuver_noise_m2_s3 {self.maneuver_noise_m2_s3:g} must not be negative")
         if self.range_rate not in ("update", "gate", "ignore"):
             raise ValueError(f"range_rate {self.range_rate!r} is not one of update, gate, ignore")
 
