@@ -46,6 +46,7 @@ def _all_pd(tr: MultiTargetTracker) -> bool:
     return sym and bool((np.linalg.eigvalsh(p) > 0).all())
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -53,12 +54,14 @@ def _all_pd(tr: MultiTargetTracker) -> bool:
     n_clutter=st.integers(0, 8),
     dt=st.floats(0.5, 10.0),
     use_rr=st.booleans(),
+    maneuver=st.sampled_from([0.0, 20.0]),
+    stop=st.sampled_from([0.0, 0.2]),
 )
-def test_covariance_stays_symmetric_positive_definite(seed, n_targets, n_clutter, dt, use_rr):
+def test_covariance_stays_symmetric_positive_definite(seed, n_targets, n_clutter, dt, use_rr, maneuver, stop):
     rng = np.random.default_rng(seed)
     p = rng.uniform(0, 300, (n_targets, 2))
     v = rng.uniform(-12, 12, (n_targets, 2))
-    tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=50.0))
+    tr = MultiTargetTracker(TrackerSettings(clutter_per_km2=50.0, maneuver_noise_m2_s3=maneuver, stop_probability=stop))
     for k in range(12):
         t = k * dt
         seen = rng.random(n_targets) < 0.8
@@ -224,6 +227,48 @@ def test_range_rate_narrows_the_velocity_of_a_new_track():
     a, b = with_rr.estimates(0.0), without.estimates(0.0)
     assert a.covariances[0, 2, 2] < 0.1 * b.covariances[0, 2, 2]  # east is nearly the line of sight
     assert a.velocities_m_s[0, 0] == pytest.approx(-8.0, abs=1.0)
+
+
+def _turning_target_track_ids(maneuver_noise_m2_s3: float) -> list[list[int]]:
+    """A target at 12 m/s east that turns north between two dwells; per dwell the ids of the tracks within 15 m of it."""
+    tr = MultiTargetTracker(TrackerSettings(maneuver_noise_m2_s3=maneuver_noise_m2_s3, clutter_per_km2=50.0))
+    out = []
+    for k in range(14):
+        t = 5.0 * k
+        if t <= 32.5:
+            p, v = np.array([12.0 * t, 0.0]), np.array([12.0, 0.0])
+        else:
+            p, v = np.array([12.0 * 32.5, 12.0 * (t - 32.5)]), np.array([0.0, 12.0])
+        tr.update(_dwell(t, p[None], rr=_range_rates(p[None], v[None])))
+        e = tr.estimates(t)
+        out.append(e.ids[np.linalg.norm(e.positions_m - p, axis=1) < 15.0].tolist())
+    return out
+
+
+def test_maneuver_pass_keeps_a_turning_target_on_its_track():
+    plain = _turning_target_track_ids(0.0)
+    widened = _turning_target_track_ids(20.0)
+    # without the second pass the turn breaks the track: a new one takes over after it is confirmed
+    assert len({i for ids in plain for i in ids}) == 2 and [] in plain[7:]
+    # with it, one track follows the target through the turn, on it at every dwell after confirmation
+    assert all(len(ids) == 1 for ids in widened[2:]) and len({i for ids in widened for i in ids}) == 1
+
+
+@pytest.mark.parametrize("stop_probability", [0.0, 0.3])
+def test_stop_hypothesis_coasts_a_vanished_target_near_where_it_vanished(stop_probability):
+    tr = MultiTargetTracker(TrackerSettings(stop_probability=stop_probability))
+    for k in range(6):
+        tr.update(_dwell(5.0 * k, [[10.0 * 5.0 * k, 0.0]]))  # 10 m/s east, last seen at x = 250 m, t = 25 s
+    for k in range(6, 10):
+        tr.update(_dwell(5.0 * k, np.zeros((0, 2))))
+    e = tr.estimates(45.0)
+    assert len(e) == 1 and _all_pd(tr)
+    run_on = 250.0 + 10.0 * 20.0
+    if stop_probability == 0.0:
+        assert e.positions_m[0, 0] == pytest.approx(run_on, abs=5.0)
+    else:  # the velocity shrinks miss by miss: it stays much nearer where it vanished, its uncertainty covers both
+        assert 250.0 <= e.positions_m[0, 0] < 250.0 + 0.5 * (run_on - 250.0)
+        assert np.sqrt(e.covariances[0, 0, 0]) > 0.2 * (run_on - e.positions_m[0, 0])
 
 
 def _config(tracker: dict) -> dict:
