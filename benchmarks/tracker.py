@@ -78,7 +78,7 @@ class Scan:
     truth_m: np.ndarray  # (200, 2)
 
 
-def simulate(n_dwells: int, rng: np.random.Generator, false_alarms: int = N_FALSE) -> list[Scan]:
+def simulate(n_dwells: int, rng: np.random.Generator, false_alarms: float = N_FALSE) -> list[Scan]:
     """The dwells and the true positions at each: the SITL's own targets (:class:`sitl.world.World`) and radar."""
     start = rng.uniform([AREA.x_min_m, AREA.y_min_m], [AREA.x_max_m, AREA.y_max_m], (N_TARGETS, 2))
     truth = Tracks(ids=np.arange(1, N_TARGETS + 1), positions_m=start, velocities_m_s=np.zeros((N_TARGETS, 2)))
@@ -144,7 +144,7 @@ def run_reference(scans: list[Scan], kind: str) -> Result:
     return replace(r, switches=None)
 
 
-def tracker_settings(false_alarms: int = N_FALSE, **overrides) -> TrackerSettings:
+def tracker_settings(false_alarms: float = N_FALSE, **overrides) -> TrackerSettings:
     """The tracker's defaults, told the scene's clutter density and pd (as a user would configure them)."""
     scene = {"coast_s": COAST_S, "clutter_per_km2": false_alarms / AREA_KM2, "detection_probability": RADAR.pd}
     return replace(TrackerSettings(), **{**scene, **overrides})
@@ -228,7 +228,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dwells", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--false-alarms", type=int, default=N_FALSE, help="mean false alarms per dwell over the area")
+    ap.add_argument("--false-alarms", type=float, default=N_FALSE, help="mean false alarms per dwell over the area")
     ap.add_argument("--stone-soup-dwells", type=int, default=None,
                     help="run Stone Soup on the first this many dwells only (it takes seconds per update)")
     ap.add_argument("--no-stone-soup", action="store_true", help="run only this project's tracker")
@@ -254,7 +254,7 @@ def main() -> None:
     n_mean = np.mean([len(s.dwell.positions_m) for s in scans])
     table = Table(
         title=(
-            f"Tracking {N_TARGETS} targets (SITL motion: 5-15 m/s, some hide 30 s), {args.false_alarms} false alarms "
+            f"Tracking {N_TARGETS} targets (SITL motion: 5-15 m/s, some hide 30 s), {args.false_alarms:g} false alarms "
             f"per dwell ({n_mean:.0f} detections per dwell), the SITL's radar (pd {RADAR.pd:g}, every "
             f"{RADAR.revisit_s:g} s), {args.dwells} dwells (seed {args.seed}); GOSPA c = {GOSPA_C_M:g} m, "
             f"p = {GOSPA_P:g}, alpha = {GOSPA_ALPHA:g}; {platform.processor() or platform.machine()}"
