@@ -566,6 +566,12 @@ class TrackerSettings:
         missed: the track's velocity is shrunk by the mixture of the two
         (moment matched), so a target that hides is coasted near where it
         vanished; 0 turns it off.
+    stitch_noise_m2_s3 : float, m^2/s^3
+        A track confirmed in a dwell continues a coasting track (takes its id;
+        the coasting one is deleted) when its position falls in the coasting
+        track's gate widened by a white-noise acceleration of this spectral
+        density over the time since its last detection (a target that turned
+        or dashed off and was picked up again); 0 turns it off.
     initial_speed_sigma_m_s : float, m/s
         One-sigma velocity prior (each axis) of a track started from one detection.
     range_rate : {"update", "gate", "ignore"}
@@ -590,6 +596,7 @@ class TrackerSettings:
     process_noise_m2_s3: float = 0.1
     maneuver_noise_m2_s3: float = 0.0
     stop_probability: float = 0.0
+    stitch_noise_m2_s3: float = 20.0
     initial_speed_sigma_m_s: float = 10.0
     range_rate: Literal["update", "gate", "ignore"] = "update"
     feed_position_sigma_m: float = 5.0
@@ -605,6 +612,8 @@ class TrackerSettings:
             raise ValueError(f"confirm_m {self.confirm_m} must be between 1 and confirm_n ({self.confirm_n})")
         if not 0.0 <= self.stop_probability < 1.0:
             raise ValueError(f"stop_probability {self.stop_probability:g} must be in [0, 1)")
+        if self.stitch_noise_m2_s3 < 0.0:
+            raise ValueError(f"stitch_noise_m2_s3 {self.stitch_noise_m2_s3:g} must not be negative")
         if self.maneuver_noise_m2_s3 < 0.0:
             raise ValueError(f"maneuver_noise_m2_s3 {self.maneuver_noise_m2_s3:g} must not be negative")
         if self.range_rate not in ("update", "gate", "ignore"):

@@ -79,7 +79,7 @@ FULL["tracks"] = {"timeout_s": 5, "gate_m": 20, "allow": ["127.0.0.1", "10.0.0.0
                   "rate_limit_lines_s": 100,
                   "tracker": {"gate_probability": 0.99, "detection_probability": 0.8, "clutter_per_km2": 50, "confirm_m": 2,
                               "confirm_n": 4, "confirm_score": 5, "coast_s": 20, "process_noise_m2_s3": 2, "initial_speed_sigma_m_s": 8,
-                              "maneuver_noise_m2_s3": 15, "stop_probability": 0.2,
+                              "maneuver_noise_m2_s3": 15, "stop_probability": 0.2, "stitch_noise_m2_s3": 10,
                               "range_rate": "gate", "feed_position_sigma_m": 4, "feed_velocity_sigma_m_s": 2}}
 FULL["daemon"] = {"verify_uploads": False, "replan_track_change": 0.5, "replan_on_loss": False, "circle_tolerance_m": 10,
                   "upload_timeout_s": 2, "upload_retries": 3, "upload_attempts": 2, "take_over": False,

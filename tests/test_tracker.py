@@ -229,10 +229,15 @@ def test_range_rate_narrows_the_velocity_of_a_new_track():
     assert a.velocities_m_s[0, 0] == pytest.approx(-8.0, abs=1.0)
 
 
-def _turning_target_track_ids(maneuver_noise_m2_s3: float) -> list[list[int]]:
-    """A target at 12 m/s east that turns north between two dwells; per dwell the ids of the tracks within 15 m of it."""
-    tr = MultiTargetTracker(TrackerSettings(maneuver_noise_m2_s3=maneuver_noise_m2_s3, clutter_per_km2=50.0))
-    out = []
+def _turning_target_track_ids(maneuver_noise_m2_s3: float, stitch_noise_m2_s3: float = 0.0) -> tuple[list[list[int]], list[int]]:
+    """A target at 12 m/s east that turns north between two dwells (at 32.5 s).
+
+    Returns per dwell the ids of the tracks within 15 m of it, and the number of tracks reported.
+    """
+    tr = MultiTargetTracker(
+        TrackerSettings(maneuver_noise_m2_s3=maneuver_noise_m2_s3, stitch_noise_m2_s3=stitch_noise_m2_s3, clutter_per_km2=50.0)
+    )
+    out, counts = [], []
     for k in range(14):
         t = 5.0 * k
         if t <= 32.5:
@@ -242,16 +247,24 @@ def _turning_target_track_ids(maneuver_noise_m2_s3: float) -> list[list[int]]:
         tr.update(_dwell(t, p[None], rr=_range_rates(p[None], v[None])))
         e = tr.estimates(t)
         out.append(e.ids[np.linalg.norm(e.positions_m - p, axis=1) < 15.0].tolist())
-    return out
+        counts.append(len(e))
+    return out, counts
 
 
 def test_maneuver_pass_keeps_a_turning_target_on_its_track():
-    plain = _turning_target_track_ids(0.0)
-    widened = _turning_target_track_ids(20.0)
+    plain, n_plain = _turning_target_track_ids(0.0)
+    widened, n_widened = _turning_target_track_ids(20.0)
     # without the second pass the turn breaks the track: a new one takes over after it is confirmed
-    assert len({i for ids in plain for i in ids}) == 2 and [] in plain[7:]
+    assert len({i for ids in plain for i in ids}) == 2 and [] in plain[7:] and 2 in n_plain  # the old one coasts on
     # with it, one track follows the target through the turn, on it at every dwell after confirmation
-    assert all(len(ids) == 1 for ids in widened[2:]) and len({i for ids in widened for i in ids}) == 1
+    assert all(len(ids) == 1 for ids in widened[2:]) and len({i for ids in widened for i in ids}) == 1 and max(n_widened) == 1
+
+
+def test_stitching_hands_a_turned_target_its_old_id():
+    ids, n = _turning_target_track_ids(0.0, stitch_noise_m2_s3=20.0)
+    # the turn breaks the track; the new one, once confirmed, continues the coasting one under its id
+    assert [] in ids[7:]
+    assert len({i for d in ids for i in d}) == 1 and ids[-1] != [] and max(n) == 1
 
 
 @pytest.mark.parametrize("stop_probability", [0.0, 0.3])

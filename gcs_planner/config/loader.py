@@ -485,6 +485,7 @@ _Tracker = _settings(
     process_noise_m2_s3=PositiveReal,
     maneuver_noise_m2_s3=NonNegReal,
     stop_probability=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=1)],
+    stitch_noise_m2_s3=NonNegReal,
     initial_speed_sigma_m_s=PositiveReal,
     range_rate=Literal["update", "gate", "ignore"],
     feed_position_sigma_m=PositiveReal,

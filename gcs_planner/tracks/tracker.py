@@ -335,9 +335,12 @@ class MultiTargetTracker:
         self._score[old & ~hit] += math.log(1.0 - st.detection_probability)
         if st.stop_probability > 0.0:
             self._stop(old & ~hit & self._confirmed)
+        was = self._confirmed.copy()
         self._confirmed |= (self._hits >= st.confirm_m) & (self._score >= st.confirm_score)
         slack = st.confirm_n - st.confirm_m
         dead = ~self._confirmed & ((self._age - self._hits > slack) | (self._age >= st.confirm_n))
+        if st.stitch_noise_m2_s3 > 0.0:
+            dead |= self._stitch(self._confirmed & ~was & ~self._feed, was & ~hit & ~self._feed, t)
         # a young track (fewer than confirm_n detections) missed more than the M-of-N slack in a row
         # is more likely clutter that happened to line up than a target: it does not coast
         dead |= self._confirmed & ~self._feed & (self._hits < st.confirm_n) & (self._misses > slack)
@@ -501,6 +504,37 @@ class MultiTargetTracker:
         free = np.ones(len(anon), bool)
         free[ad] = False
         return tr, anon[free], math.log(1.0 - st.detection_probability) - 0.5 * cost[sel]
+
+    def _stitch(self, new: np.ndarray, coasting: np.ndarray, t: float) -> np.ndarray:
+        """Tracks confirmed in this dwell that continue a coasting track: they take its id, and it is deleted.
+
+        A target that turns or dashes off leaves its track coasting on
+        straight while a new track forms on it; once the new one is confirmed
+        (so it is no clutter), it is matched one to one
+        (``linear_sum_assignment`` on Mahalanobis distance plus log-determinant)
+        to the coasting tracks whose positions, each widened by a white-noise
+        acceleration of ``stitch_noise_m2_s3`` over the time since its last
+        detection, gate it.  Returns the mask of the coasting tracks taken over.
+        """
+        out = np.zeros(len(self._ids), bool)
+        ni, ci = np.flatnonzero(new), np.flatnonzero(coasting)
+        if not len(ni) or not len(ci):
+            return out
+        dt = t - self._t_update[ci]
+        q = self.settings.stitch_noise_m2_s3
+        pc = self._p[ci, :2, :2] + (q * dt**3 / 3.0)[:, None, None] * np.eye(2)
+        s = self._p[ni, None, :2, :2] + pc[None]  # (new, coasting, 2, 2)
+        dp = self._x[ni, None, :2] - self._x[None, ci, :2]
+        flat_s, flat_d = s.reshape(-1, 2, 2), dp.reshape(-1, 2)
+        d2 = _mahalanobis2(flat_s, flat_d).reshape(len(ni), len(ci))
+        det = (flat_s[:, 0, 0] * flat_s[:, 1, 1] - flat_s[:, 0, 1] ** 2).reshape(len(ni), len(ci))
+        cost = np.where(d2 <= self._gate[2], d2 + np.log(det), 1e12)
+        a, b = linear_sum_assignment(cost)
+        ok = cost[a, b] < 1e12
+        a, b = ni[a[ok]], ci[b[ok]]
+        self._ids[a] = self._ids[b]
+        out[b] = True
+        return out
 
     def _stop(self, missed: np.ndarray) -> None:
         """Missed tracks: the target was missed, or it has stopped (and the radar cannot see a stopped target).
