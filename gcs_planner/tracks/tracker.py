@@ -471,9 +471,12 @@ class MultiTargetTracker:
         # the position's and the range rate's Mahalanobis distances (marginals) bound the full one
         # from below: cheap first cuts
         xs, ps = self._x[tracks], self._p[tracks]
-        s2 = ps[ti, :2, :2] + r_pos[dj]
-        dp = det_p[dj] - xs[ti, :2]
-        keep = _mahalanobis2(s2, dp) <= self._gate[3]
+        a = ps[:, 0, 0][ti] + r_pos[:, 0, 0][dj]  # gathers of components: no (pairs, 2, 2) temporaries
+        b = ps[:, 0, 1][ti] + r_pos[:, 0, 1][dj]
+        c = ps[:, 1, 1][ti] + r_pos[:, 1, 1][dj]
+        ex = det_p[:, 0][dj] - xs[:, 0][ti]
+        ey = det_p[:, 1][dj] - xs[:, 1][ti]
+        keep = c * ex * ex - 2.0 * b * ex * ey + a * ey * ey <= self._gate[3] * (a * c - b * b)
         ti, dj = ti[keep], dj[keep]
         ok = ok_all[dj]
         if ok.any():
@@ -483,7 +486,13 @@ class MultiTargetTracker:
             ti, dj, ok = ti[keep], dj[keep], ok[keep]
         xt, pt = xs[ti], ps[ti]
         nu, h, r = self._measurement(dwell, xt, anon[dj], rr_all[dj], sig_all[dj], ok)
-        s = h @ pt @ h.transpose(0, 2, 1) + r
+        # S = H P H^T + R with H = [I 0; j] (rows 0, 1 the position, row 2 the range rate or padding), in closed form
+        j = h[:, 2, :]
+        pj = np.einsum("kij,kj->ki", pt, j)
+        s = np.empty((len(ti), 3, 3))
+        s[:, :2, :2] = pt[:, :2, :2] + r[:, :2, :2]
+        s[:, :2, 2] = s[:, 2, :2] = pj[:, :2]
+        s[:, 2, 2] = np.einsum("ki,ki->k", j, pj) + r[:, 2, 2]
         d2, logdet = _mahalanobis3(s, nu)
         dims = np.where(ok, 3, 2)
         gate = np.where(ok, self._gate[3], self._gate[2])
