@@ -45,6 +45,17 @@ A constant-velocity Kalman filter per track in local ENU metres (state
   A young track (fewer than ``confirm_n`` detections) does not coast: missed
   more than ``confirm_n - confirm_m`` dwells in a row it is deleted, as
   clutter that lined up by chance mostly is;
+- **stitching**: a target that turns or dashes off leaves its
+  constant-velocity gate; its track coasts on while a new one forms on the
+  target.  A track confirmed in a dwell continues the coasting track whose
+  gate, widened by ``stitch_noise_m2_s3`` over the time since its last
+  detection, holds it (one to one): it takes that id and the coasting track
+  is deleted (GOSPA of ``benchmarks/tracker.py`` 270 -> 238 m);
+- **opt-in**: a second association pass with a widened prediction for
+  confirmed tracks the first pass left without a detection
+  (``maneuver_noise_m2_s3``), and a stop hypothesis on a miss
+  (``stop_probability``); both off by default (they gain little on the
+  benchmark and make a track that pd misses take clutter at crossings);
 - **feed ids**: a report with a track id (the legacy JSON feed) skips
   association and updates (or starts, confirmed) the track of that id, with
   its velocity when it gives one.
