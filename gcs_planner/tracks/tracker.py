@@ -45,6 +45,17 @@ A constant-velocity Kalman filter per track in local ENU metres (state
   A young track (fewer than ``confirm_n`` detections) does not coast: missed
   more than ``confirm_n - confirm_m`` dwells in a row it is deleted, as
   clutter that lined up by chance mostly is;
+- **stitching**: a target that turns or dashes off leaves its
+  constant-velocity gate; its track coasts on while a new one forms on the
+  target.  A track confirmed in a dwell continues the coasting track whose
+  gate, widened by ``stitch_noise_m2_s3`` over the time since its last
+  detection, holds it (one to one): it takes that id and the coasting track
+  is deleted (GOSPA of ``benchmarks/tracker.py`` 270 -> 238 m);
+- **opt-in**: a second association pass with a widened prediction for
+  confirmed tracks the first pass left without a detection
+  (``maneuver_noise_m2_s3``), and a stop hypothesis on a miss
+  (``stop_probability``); both off by default (they gain little on the
+  benchmark and make a track that pd misses take clutter at crossings);
 - **feed ids**: a report with a track id (the legacy JSON feed) skips
   association and updates (or starts, confirmed) the track of that id, with
   its velocity when it gives one.
@@ -298,8 +309,9 @@ class MultiTargetTracker:
             self.out_of_order_dwells += 1
             return
         st = self.settings
+        dt_s = t - self._t_last if self.dwells else 0.0
         if self.dwells:
-            self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), t - self._t_last), st.process_noise_m2_s3)
+            self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), dt_s), st.process_noise_m2_s3)
         self._t_last = t
         self.dwells += 1
         expired = self._confirmed & (t - self._t_update > st.coast_s)
@@ -318,6 +330,10 @@ class MultiTargetTracker:
             hit_anon, starts, gain = self._associate(dwell, anon, eligible=~hit, t=t)
             hit[hit_anon] = True
             self._score[hit_anon] += gain
+            if st.maneuver_noise_m2_s3 > 0 and len(starts) and dt_s > 0:
+                hit_m, starts, gain = self._associate_maneuvering(dwell, starts, ~hit & self._confirmed[: len(hit)], t, dt_s)
+                hit[hit_m] = True
+                self._score[hit_m] += gain
             self._start(dwell, starts, t)
         hit = np.concatenate([hit, np.ones(len(self._ids) - len(hit), bool)])
         # M of N: tracks that were there before this dwell and are the tracker's own
@@ -328,9 +344,14 @@ class MultiTargetTracker:
         self._misses[old & hit] = 0
         self._misses[old & ~hit] += 1
         self._score[old & ~hit] += math.log(1.0 - st.detection_probability)
+        if st.stop_probability > 0.0:
+            self._stop(old & ~hit & self._confirmed)
+        was = self._confirmed.copy()
         self._confirmed |= (self._hits >= st.confirm_m) & (self._score >= st.confirm_score)
         slack = st.confirm_n - st.confirm_m
         dead = ~self._confirmed & ((self._age - self._hits > slack) | (self._age >= st.confirm_n))
+        if st.stitch_noise_m2_s3 > 0.0:
+            dead |= self._stitch(self._confirmed & ~was & ~self._feed, was & ~hit & ~self._feed, t)
         # a young track (fewer than confirm_n detections) missed more than the M-of-N slack in a row
         # is more likely clutter that happened to line up than a target: it does not coast
         dead |= self._confirmed & ~self._feed & (self._hits < st.confirm_n) & (self._misses > slack)
@@ -458,15 +479,31 @@ class MultiTargetTracker:
             return np.zeros(0, np.int64), anon, np.zeros(0)
         ti = np.repeat(np.arange(len(tracks)), counts)  # index into tracks
         dj = np.fromiter(itertools.chain.from_iterable(hits), np.int64, int(counts.sum()))  # index into anon
-        # the position's Mahalanobis distance bounds the full one from below: a cheap first cut
-        s2 = self._p[tracks[ti], :2, :2] + r_pos[dj]
-        dp = det_p[dj] - self._x[tracks[ti], :2]
-        keep = _mahalanobis2(s2, dp) <= self._gate[3]
+        # the position's and the range rate's Mahalanobis distances (marginals) bound the full one
+        # from below: cheap first cuts
+        xs, ps = self._x[tracks], self._p[tracks]
+        a = ps[:, 0, 0][ti] + r_pos[:, 0, 0][dj]  # gathers of components: no (pairs, 2, 2) temporaries
+        b = ps[:, 0, 1][ti] + r_pos[:, 0, 1][dj]
+        c = ps[:, 1, 1][ti] + r_pos[:, 1, 1][dj]
+        ex = det_p[:, 0][dj] - xs[:, 0][ti]
+        ey = det_p[:, 1][dj] - xs[:, 1][ti]
+        keep = c * ex * ex - 2.0 * b * ex * ey + a * ey * ey <= self._gate[3] * (a * c - b * b)
         ti, dj = ti[keep], dj[keep]
-        xt, pt = self._x[tracks[ti]], self._p[tracks[ti]]
         ok = ok_all[dj]
+        if ok.any():
+            hv, jac = _range_rate_row(xs[ti], np.asarray(dwell.sensor_m, float))
+            s_rr = np.einsum("ki,kij,kj->k", jac, ps[ti], jac) + sig_all[dj] ** 2
+            keep = ~ok | ((rr_all[dj] - hv) ** 2 <= self._gate[3] * s_rr)
+            ti, dj, ok = ti[keep], dj[keep], ok[keep]
+        xt, pt = xs[ti], ps[ti]
         nu, h, r = self._measurement(dwell, xt, anon[dj], rr_all[dj], sig_all[dj], ok)
-        s = h @ pt @ h.transpose(0, 2, 1) + r
+        # S = H P H^T + R with H = [I 0; j] (rows 0, 1 the position, row 2 the range rate or padding), in closed form
+        j = h[:, 2, :]
+        pj = np.einsum("kij,kj->ki", pt, j)
+        s = np.empty((len(ti), 3, 3))
+        s[:, :2, :2] = pt[:, :2, :2] + r[:, :2, :2]
+        s[:, :2, 2] = s[:, 2, :2] = pj[:, :2]
+        s[:, 2, 2] = np.einsum("ki,ki->k", j, pj) + r[:, 2, 2]
         d2, logdet = _mahalanobis3(s, nu)
         dims = np.where(ok, 3, 2)
         gate = np.where(ok, self._gate[3], self._gate[2])
@@ -487,6 +524,88 @@ class MultiTargetTracker:
         free = np.ones(len(anon), bool)
         free[ad] = False
         return tr, anon[free], math.log(1.0 - st.detection_probability) - 0.5 * cost[sel]
+
+    def _stitch(self, new: np.ndarray, coasting: np.ndarray, t: float) -> np.ndarray:
+        """Tracks confirmed in this dwell that continue a coasting track: they take its id, and it is deleted.
+
+        A target that turns or dashes off leaves its track coasting on
+        straight while a new track forms on it; once the new one is confirmed
+        (so it is no clutter), it is matched one to one
+        (``linear_sum_assignment`` on Mahalanobis distance plus log-determinant)
+        to the coasting tracks whose positions, each widened by a white-noise
+        acceleration of ``stitch_noise_m2_s3`` over the time since its last
+        detection, gate it.  Returns the mask of the coasting tracks taken over.
+        """
+        out = np.zeros(len(self._ids), bool)
+        ni, ci = np.flatnonzero(new), np.flatnonzero(coasting)
+        if not len(ni) or not len(ci):
+            return out
+        dt = t - self._t_update[ci]
+        q = self.settings.stitch_noise_m2_s3
+        pc = self._p[ci, :2, :2] + (q * dt**3 / 3.0)[:, None, None] * np.eye(2)
+        s = self._p[ni, None, :2, :2] + pc[None]  # (new, coasting, 2, 2)
+        dp = self._x[ni, None, :2] - self._x[None, ci, :2]
+        flat_s, flat_d = s.reshape(-1, 2, 2), dp.reshape(-1, 2)
+        d2 = _mahalanobis2(flat_s, flat_d).reshape(len(ni), len(ci))
+        det = (flat_s[:, 0, 0] * flat_s[:, 1, 1] - flat_s[:, 0, 1] ** 2).reshape(len(ni), len(ci))
+        cost = np.where(d2 <= self._gate[2], d2 + np.log(det), 1e12)
+        a, b = linear_sum_assignment(cost)
+        ok = cost[a, b] < 1e12
+        a, b = ni[a[ok]], ci[b[ok]]
+        self._ids[a] = self._ids[b]
+        out[b] = True
+        return out
+
+    def _stop(self, missed: np.ndarray) -> None:
+        """Missed tracks: the target was missed, or it has stopped (and the radar cannot see a stopped target).
+
+        The two hypotheses' mixture, moment matched (negative information):
+        moving with weight ``w = (1 - pd)(1 - s) / ((1 - pd)(1 - s) + s)``
+        (``s`` = ``stop_probability``), stopped (velocity zero, position as
+        predicted) with ``1 - w``.  A target that hides is then coasted near
+        where it vanished rather than carried on at its last velocity.
+        """
+        if not missed.any():
+            return
+        st = self.settings
+        a = (1.0 - st.detection_probability) * (1.0 - st.stop_probability)
+        w = a / (a + st.stop_probability)
+        x, p = self._x[missed], self._p[missed]
+        v = x[:, 2:].copy()
+        # the position is the prediction's either way; the velocity is v (weight w) or 0
+        p[:, 2:, :2] *= w
+        p[:, :2, 2:] *= w
+        p[:, 2:, 2:] = w * p[:, 2:, 2:] + w * (1.0 - w) * np.einsum("ki,kj->kij", v, v)
+        x[:, 2:] *= w
+        self._x[missed], self._p[missed] = x, p
+
+    def _associate_maneuvering(
+        self, dwell: Dwell, rows: np.ndarray, eligible: np.ndarray, t: float, dt_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Second pass: confirmed tracks left without a detection, as targets that may have turned, against the detections left.
+
+        Their prediction's covariance is widened by the white-noise
+        acceleration of ``maneuver_noise_m2_s3`` over the revisit (a turn at a
+        street corner, a dash for cover, which the first pass's low process
+        noise does not cover); a detection taken updates the track from the
+        widened covariance, so its velocity follows the turn.  The pairs cost
+        what their (lower) likelihood says, so a detection that a
+        non-maneuvering track explains is already gone and clutter must still
+        beat a miss.  Returns as :meth:`_associate`.
+        """
+        tracks = np.flatnonzero(eligible & ~self._feed[: len(eligible)])
+        if not len(tracks):
+            return np.zeros(0, np.int64), rows, np.zeros(0)
+        saved = self._p[tracks].copy()
+        zero = np.zeros((len(tracks), 4))
+        _, widen = _predict(zero, np.zeros((len(tracks), 4, 4)), np.full(len(tracks), dt_s), self.settings.maneuver_noise_m2_s3)
+        self._p[tracks] += widen
+        mask = np.zeros(len(self._ids), bool)
+        mask[tracks] = True
+        hit, left, gain = self._associate(dwell, rows, eligible=mask, t=t)
+        missed = np.setdiff1d(tracks, hit)
+        self._p[missed] = saved[np.searchsorted(tracks, missed)]
+        return hit, left, gain
 
     def _start(self, dwell: Dwell, rows: np.ndarray, t: float) -> None:
         """Tentative tracks at the detections ``rows``: a wide velocity prior, narrowed along the line of sight by the range rate."""
