@@ -79,10 +79,40 @@ def _final_errors_deg(keep: bool, index: int) -> np.ndarray:
 
 @pytest.mark.slow
 @pytest.mark.integration
-def test_phase_keeping_spaces_a_bunched_fleet_in_the_closed_loop() -> None:
-    # map 3 of seed 1: two aircraft join the shared circle together (about 45 deg off their slots)
-    assert _final_errors_deg(False, 3).max() > 30.0
+def test_a_bunched_fleet_ends_evenly_spaced_in_the_closed_loop() -> None:
+    # map 3 of seed 1: the aircraft start together, 117 deg off even spacing; the joins and phase keeping space them
     assert _final_errors_deg(True, 3).max() < 10.0
+
+
+def test_aircraft_near_their_slots_fly_on_and_phase_keeping_takes_up_the_rest() -> None:
+    from gcs_planner.planning.pipeline import build_plan
+
+    s = load_scenario(PAPER)
+    first = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(1), clock=lambda: 0.0)
+    [c] = first.circles
+    sign = 1.0 if c.direction == "ccw" else -1.0
+
+    def placed(phases_deg: list[float]) -> tuple:
+        return tuple(
+            replace(v, position_m=(c.center_m[0] + c.radius_m * math.cos(math.radians(p)),
+                                   c.center_m[1] + c.radius_m * math.sin(math.radians(p))),
+                    course_rad=math.radians(p) + sign * math.pi / 2)
+            for v, p in zip(s.vehicles, phases_deg, strict=True)
+        )
+
+    # 10 degrees off even spacing: every aircraft flies on round the circle (phase keeping gains 10 degrees of a
+    # 480 m circle in about 17 s at 5 m/s, sooner than any loop that meets the phase)
+    near = build_plan(s.targets, placed([0.0, 130.0, 240.0]), s, rng=np.random.default_rng(1), clock=lambda: 0.0,
+                      previous=first)
+    assert all(tr.join_time_s <= 1.0 for tr in near.transitions), [tr.join_time_s for tr in near.transitions]
+    assert not any("off the even spacing" in w for w in near.warnings), near.warnings
+    assert sorted(a.slot for a in near.assignment.assignments) == [0, 1, 2]
+    # without phase keeping nothing takes the 10 degrees up (no shortest path from on the circle meets it): a warning
+    off = replace(s, planner=replace(s.planner, loiter=replace(s.planner.loiter, phase_keeping=False)))
+    plan = build_plan(off.targets, placed([0.0, 130.0, 240.0]), off, rng=np.random.default_rng(1), clock=lambda: 0.0,
+                      previous=first)
+    [w] = [w for w in plan.warnings if "off the even spacing" in w]
+    assert "10.0 deg" in w and "phase keeping" not in w, w
 
 
 def test_plan_speeds_only_once_every_vehicle_flies_the_shared_circle() -> None:

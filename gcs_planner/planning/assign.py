@@ -25,7 +25,13 @@ picks the assignment of least total time.
   the circle cannot reach every phase with a shortest path (joining further
   round only means flying along the circle), so the residual must be taken up
   while loitering (a speed offset: at 20 vs 30 m/s on a 250 m circle a lap
-  gains 1/3 of a lap).  Same-speed loiters are assumed.
+  gains 1/3 of a lap).  Same-speed loiters are assumed.  The followers take
+  the trailing slots in the order that has them in their slots soonest
+  (:func:`scipy.optimize.linear_sum_assignment` over the time to join plus
+  the time phase keeping takes to remove what phase error is left), so
+  aircraft already spaced round the circle keep their places; with phase
+  keeping, an aircraft a few degrees off its slot flies its own shortest
+  join and catches up by speed rather than flying a loop to meet the phase.
 * Stability across re-plans: each vehicle's previous targets are matched to
   the new groups by Jaccard overlap; the group of largest overlap (at least
   ``min_overlap``) *continues* the vehicle's old one, and its cost is lowered by
@@ -60,6 +66,8 @@ from .wind import air_start, calm, loiter_phase
 from .layout import circle_name
 
 _PHASE_SWEEP = 720  # join angles searched for a phase-spaced join
+_CATCH_UP_WARN_S = 60.0  # a phase error phase keeping takes longer than this to close is warned about
+_NEVER_S_RAD = 1e6  # the time a phase error costs when nothing takes it up (no phase keeping), s/rad
 
 
 def _speeds(vehicles: Sequence[VehicleState], airframe: Airframe, speed_m_s: float | None) -> np.ndarray:
@@ -326,6 +334,7 @@ def assign_groups(
     settings: AssignmentSettings = AssignmentSettings(),
     speed_m_s: float | None = None,
     winds_m_s: Sequence[tuple[float, float]] | None = None,
+    phase_keeping: bool = True,
 ) -> AssignmentResult:
     """Assign groups (their loiter circles) to vehicles.
 
@@ -350,6 +359,12 @@ def assign_groups(
         Each vehicle's wind (ENU, the air mass's velocity): transition times of
         the air-frame paths, and on a shared circle the loiter phase is the
         time phase of :func:`.wind.loiter_phase` (at each vehicle's airspeed).
+    phase_keeping : bool
+        Whether phase keeping (``planner.loiter.phase_keeping``) takes up a
+        phase error on the circle.  With it, an aircraft that is in its slot
+        sooner by flying its own shortest join and catching up by speed (the
+        envelope's half width) than by a longer path that meets the phase flies
+        the shortest; without it, only a path that meets the phase does.
 
     Returns
     -------
@@ -432,22 +447,58 @@ def assign_groups(
             phase0 = float(_wrap2pi(s * (float(u0[0]) - 2.0 * np.pi * times[lead, g] / lap0)))
         else:
             phase0 = float(_wrap2pi(join_angles[lead] - s * omega * times[lead, g]))
-        for slot, i in enumerate(members):
-            if slot == 0:
-                phi, t_s, phase, fixed, err = float(join_angles[i]), float(times[i, g]), phase0, None, 0.0
+
+        # the time to be in a slot: the join, then a phase error taken up by phase keeping's speed offset
+        catch_up_s_rad = (float(max(radii[g], rho[lead])) / max(0.5 * (airframe.speed_max_m_s - airframe.speed_min_m_s), 1.0)
+                          if phase_keeping else _NEVER_S_RAD)
+
+        def natural_phase(i: int) -> float:
+            """The loiter phase of vehicle ``i``'s own shortest join."""
+            r_i = float(max(radii[g], rho[i]))
+            if windy:
+                u, lap = loiter_phase(np.array([join_angles[i]]), ccw=bool(ccw[g]), radius_m=r_i,
+                                      airspeed_m_s=float(speeds[i]), wind_m_s=wind[i])
+                return float(_wrap2pi(s * (float(u[0]) - 2.0 * np.pi * times[i, g] / lap)))
+            return float(_wrap2pi(join_angles[i] - s * speeds[i] / r_i * times[i, g]))
+
+        def phase_join(i: int, target: float) -> tuple[float, float, float, bool]:
+            """(join angle, time s, phase error rad, whether the error is only what no join meets).
+
+            The join that meets the phase, or the shortest join when being in
+            the slot by phase keeping is sooner than a longer path (an aircraft
+            on the circle a few degrees off its slot flies on instead of a loop)."""
+            if windy:
+                phi, t_s, err = _phase_join_wind(air[i], centers[g], float(max(radii[g], rho[i])), bool(ccw[g]),
+                                                 float(rho[i]), float(speeds[i]), wind[i], target)
             else:
-                target = float(_wrap2pi(phase0 - s * 2.0 * np.pi * slot / k))
-                if windy:
-                    phi, t_s, err = _phase_join_wind(air[i], centers[g], float(max(radii[g], rho[i])), bool(ccw[g]),
-                                                     float(rho[i]), float(speeds[i]), wind[i], target)
-                else:
-                    phi, t_s, err = _phase_join(poses[i], centers[g], float(max(radii[g], rho[i])), bool(ccw[g]),
-                                                float(rho[i]), float(speeds[i]), target)
+                phi, t_s, err = _phase_join(poses[i], centers[g], float(max(radii[g], rho[i])), bool(ccw[g]),
+                                            float(rho[i]), float(speeds[i]), target)
+            own = abs(math.remainder(natural_phase(i) - target, 2.0 * np.pi))
+            if float(times[i, g]) + catch_up_s_rad * own <= t_s + catch_up_s_rad * err:
+                return float(join_angles[i]), float(times[i, g]), own, err > settings.phase_tolerance_rad
+            return phi, t_s, err, True
+
+        # the followers take the trailing slots in the order that joins them soonest (aircraft spaced round the
+        # circle already keep their places: a slot taken by time order alone would send them round to swap)
+        targets = [float(_wrap2pi(phase0 - s * 2.0 * np.pi * j / k)) for j in range(1, k)]
+        joins = {(m, j): phase_join(int(i), targets[j]) for m, i in enumerate(members[1:]) for j in range(k - 1)}
+        late = np.array([[joins[m, j][1] + catch_up_s_rad * joins[m, j][2] for j in range(k - 1)]
+                         for m in range(k - 1)]).reshape(k - 1, k - 1)
+        slot_of = dict(zip(*linear_sum_assignment(late), strict=True)) if k > 1 else {}
+        for m, i in enumerate(members):
+            if m == 0:
+                slot, phi, t_s, phase, fixed, err = 0, float(join_angles[i]), float(times[i, g]), phase0, None, 0.0
+            else:
+                j = int(slot_of[m - 1])
+                slot, target = j + 1, targets[j]
+                phi, t_s, err, unmet = joins[m - 1, j]
                 phase, fixed = target, phi
-                if err > settings.phase_tolerance_rad:
+                # phase keeping takes a small error up on the circle; a large one, or none without it, is worth a line
+                if unmet and err > settings.phase_tolerance_rad and (not phase_keeping or catch_up_s_rad * err > _CATCH_UP_WARN_S):
                     warnings.append(
                         f"vehicle {vehicles[i].id}: loiter phase on the {circle_name(int(gids[g]))} is "
                         f"{math.degrees(err):.1f} deg off the even spacing"
+                        + (f" (phase keeping takes about {catch_up_s_rad * err:.0f} s to close it)" if phase_keeping else "")
                     )
             result[int(i)] = Assignment(
                 vehicle_id=int(vehicles[i].id), group_id=int(gids[g]), slot=slot, n_sharing=k,
