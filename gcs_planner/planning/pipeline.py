@@ -205,6 +205,7 @@ def build_plan(
                 settings=planner.assignment,
                 speed_m_s=planner.transition.speed_m_s,
                 winds_m_s=[vehicle_wind(v, planner) for v in vehicles],
+                phase_keeping=planner.loiter.phase_keeping,
             )
 
         assignment = assign(circles)
@@ -539,7 +540,8 @@ def _separate(
     buildings = grown_footprints(scenario.buildings, planner.clearance_lateral_m) if len(scenario.buildings) else ()
     envelopes = np.array([[af.altitude_min_m, af.altitude_m] for af in frames], dtype=float).reshape(-1, 2)
     grid = layer_grid(envelopes, sep.vertical_m) if sep.layers else np.unique(envelopes[:, 1])[::-1]
-    current = np.array([v.alt_m for v in vehicles], dtype=float)
+    # an aircraft holding a layer within altitude_tolerance_m is on it (19.5 m from its neighbour's is 20 m apart)
+    current = _on_layers(np.array([v.alt_m for v in vehicles], dtype=float), grid, sep.altitude_tolerance_m)
     circle_floors = np.full(len(vids), -np.inf)
     allowed = np.ones((len(vids), len(grid)), dtype=bool)
 
@@ -575,7 +577,7 @@ def _separate(
             if inside is not None:
                 warnings.append(
                     f"vehicle {v.id}: transition planned to another join point of its circle to stay inside the geofence "
-                    f"(+{inside.join_time_s - new_transitions[i].join_time_s:.0f} s)"
+                    f"({inside.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
                 )
                 new_transitions[i] = inside
         allowed[i] = clears(i, new_transitions[i])
@@ -593,7 +595,7 @@ def _separate(
         warnings.append(
             f"vehicle {v.id}: transition planned round a "
             f"{leg_floor_m(tr.states[:, 1:3], buildings, planner.clearance_m) - planner.clearance_m:.0f} m building "
-            f"(+{best.join_time_s - tr.join_time_s:.0f} s)"
+            f"({best.join_time_s - tr.join_time_s:+.0f} s to join)"
         )
         new_transitions[i] = best
         allowed[i] = clears(i, best)
@@ -602,6 +604,7 @@ def _separate(
     reach = sep.horizontal_m + sep.share_layer_margin_m
     positions = np.array([v.position_m for v in vehicles], dtype=float).reshape(-1, 2)
     calm_air = np.array([calm(vehicle_wind(v, planner)) for v in vehicles], dtype=bool)
+    close_now = np.hypot(*(positions[:, None] - positions[None, :]).transpose(2, 0, 1)) < reach
     layers = None
     for attempt in range(2):
         apart, near_s = _apart(new_transitions, [circle_of[a.group_id] for a in assignments], assignments, loitering, sep,
@@ -609,7 +612,7 @@ def _separate(
         if not sep.layers:
             break
         layers = altitude_layers(vids, current, envelopes, spacing_m=sep.vertical_m, requests_m=requests, apart=apart,
-                                 allowed=allowed, near_s=near_s)
+                                 allowed=allowed, near_s=near_s, close_now=close_now)
         if attempt or not layers.shared or not len(buildings):
             break
         # a neighbour on its layer because buildings on its transition rule out the free ones: round them
@@ -629,7 +632,7 @@ def _separate(
             if best is not None:
                 warnings.append(
                     f"vehicle {vid}: transition planned round buildings to fly a layer of its own "
-                    f"(+{best.join_time_s - new_transitions[i].join_time_s:.0f} s)"
+                    f"({best.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
                 )
                 new_transitions[i] = best
                 allowed[i] = clears(i, best)
@@ -643,6 +646,11 @@ def _separate(
             warnings.append(
                 f"vehicle {vid}: no altitude layer clears the buildings under its legs by planner.clearance_m: "
                 f"it flies at {alts[i]:g} m"
+            )
+        for pair in layers.crossing:
+            warnings.append(
+                f"vehicles {pair[0]} and {pair[1]} are within {reach:g} m of each other and one climbs or descends through "
+                f"the other's layer ({alts[vids.index(pair[0])]:g} and {alts[vids.index(pair[1])]:g} m)"
             )
         for pair in layers.shared:
             warnings.append(
@@ -675,7 +683,7 @@ def _separate(
             circles[a.group_id] = c
 
     flown = [replace(circles.get(a.group_id, circle_of[a.group_id]), altitude_m=altitudes[a.vehicle_id]) for a in assignments]
-    starts = np.array([v.alt_m for v in vehicles], dtype=float)
+    starts = current
     loiter_slots = [(a.slot, a.n_sharing) if a.n_sharing > 1 else None for a in assignments]
 
     loitering_close: set[tuple[int, int]] = set()
@@ -689,7 +697,7 @@ def _separate(
                 v = vehicles[k]
                 xyz[k, :, 0] = v.position_m[0] + v.speed_m_s * math.cos(v.course_rad) * paths.t_s
                 xyz[k, :, 1] = v.position_m[1] + v.speed_m_s * math.sin(v.course_rad) * paths.t_s
-                xyz[k, :, 2] = v.alt_m
+                xyz[k, :, 2] = starts[k]
             paths = replace(paths, xyz_m=xyz)
         return paths
 
@@ -755,7 +763,7 @@ def _separate(
                 warnings.append(
                     f"vehicles {p.vehicles[0]} and {p.vehicles[1]}: predicted loss of separation in {p.conflict_at_s:.0f} s; "
                     f"vehicle {who} joins its circle another way round to keep clear "
-                    f"(+{best.join_time_s - new_transitions[i].join_time_s:.0f} s)"
+                    f"({best.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
                 )
                 new_transitions[i] = best
                 done = True
@@ -879,11 +887,22 @@ def _part_soonest(
                 f"vehicles {p.vehicles[0]} and {p.vehicles[1]} start inside the separation minima on one altitude layer: "
                 f"vehicle {vids[i]} joins its circle another way round to part sooner "
                 f"(predicted well apart in {wide_s:.0f} s instead of {now[0]:.0f} s, "
-                f"+{tr.join_time_s - transitions[i].join_time_s:.0f} s to join)"
+                f"{tr.join_time_s - transitions[i].join_time_s:+.0f} s to join)"
             )
             transitions = list(transitions)
             transitions[i] = tr
     return transitions
+
+
+def _on_layers(alt_m: np.ndarray, layers_m: np.ndarray, tolerance_m: float) -> np.ndarray:
+    """(n,) float, m: each altitude, or the layer it holds within ``tolerance_m`` (``altitude_tolerance_m``)."""
+    alt = np.asarray(alt_m, dtype=float).copy()
+    if len(layers_m) and len(alt):
+        gap = alt[:, None] - np.asarray(layers_m, dtype=float)[None, :]
+        k = np.argmin(np.abs(gap), axis=1)
+        near = np.abs(gap[np.arange(len(alt)), k]) <= tolerance_m
+        alt[near] = np.asarray(layers_m, dtype=float)[k[near]]
+    return alt
 
 
 def _inside(fence: Geofence, tr: Transition) -> bool:

@@ -75,6 +75,9 @@ class LayerAssignment:
     shared : tuple of (int, int)
         Pairs of neighbours (not ``apart``) less than the spacing apart in
         altitude: too few layers for them.
+    crossing : tuple of (int, int)
+        Pairs close now whose altitude order flips: one climbs or descends
+        through the other's layer.
     unmet : tuple of int
         Vehicle ids whose floor (clearance over buildings) no layer of their
         envelope meets: they are placed at their envelope's top.
@@ -83,6 +86,7 @@ class LayerAssignment:
     altitudes_m: np.ndarray
     layers_m: np.ndarray
     shared: tuple[tuple[int, int], ...] = ()
+    crossing: tuple[tuple[int, int], ...] = ()
     unmet: tuple[int, ...] = ()
 
 
@@ -118,6 +122,7 @@ def altitude_layers(
     apart: np.ndarray | None = None,
     allowed: np.ndarray | None = None,
     near_s: np.ndarray | None = None,
+    close_now: np.ndarray | None = None,
 ) -> LayerAssignment:
     """Give each aircraft an altitude layer, apart from every aircraft it comes near.
 
@@ -127,8 +132,9 @@ def altitude_layers(
     placed before it that it comes near (``apart`` False); a request takes the
     free layer nearest to it.  Of the placement orders (every one, up to six
     aircraft; beyond, requests first, then from the highest flying now down,
-    ties by id), the plan takes the one with the fewest neighbours sharing a
-    layer (the shortest time near, with ``near_s``), then the fewest floors unmet, requests met best, the highest
+    ties by id; and every aircraft staying on the layer it holds), the plan takes the one with the fewest neighbours sharing a
+    layer (the shortest time near, with ``near_s``) or crossing one another's
+    layer on the way while close now (``close_now``), then the fewest floors unmet, requests met best, the highest
     layers, and the fewest aircraft moved (a re-plan keeps each where it is).  A higher camera sees more (the paper's point
     about altitude), so aircraft that keep horizontally apart all along share
     the top layer.  An aircraft with no such layer shares one (the fewest
@@ -157,6 +163,13 @@ def altitude_layers(
     near_s : (n, n) float, s, optional
         How long each pair is predicted near each other: when some must share
         a layer, the pairs that are near the shortest share.
+    close_now : (n, n) bool, optional
+        Pairs horizontally close now (inside the minimum plus a margin).  Such a
+        pair on different layers must keep its altitude order: the aircraft
+        that climbs or descends through the other's layer is inside both minima
+        for the time it takes (altitudes change monotonically at one rate, so
+        keeping the order keeps the pair a layer apart all the way).  A
+        crossing counts as a shared layer, weighted by ``near_s``.
 
     Returns
     -------
@@ -175,6 +188,9 @@ def altitude_layers(
     layers = layer_grid(env, spacing_m)
     mask = np.ones((n, len(layers)), dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool).reshape(n, len(layers))
     weight = np.ones((n, n)) if near_s is None else np.asarray(near_s, dtype=float).reshape(n, n)
+    close = np.zeros((n, n), dtype=bool) if close_now is None else np.asarray(close_now, dtype=bool).reshape(n, n)
+    # pairs on different layers now, and close: their order in altitude must not flip
+    ordered = np.triu(close & near & (np.abs(cur[:, None] - cur[None, :]) >= 0.5 * spacing_m), k=1)
     base = sorted(range(n), key=lambda i: (not np.isfinite(req[i]), -round(float(cur[i]), 6), ids[i]))
     allowed_layers = [layers[(layers >= env[i, 0] - 1e-6) & (layers <= env[i, 1] + 1e-6) & (layers >= floor[i] - 1e-6) & mask[i]]
                       for i in range(n)]
@@ -200,10 +216,11 @@ def altitude_layers(
         return alt, unmet
 
     def score(alt: np.ndarray, unmet: list[int]) -> tuple[float, ...]:
-        close = np.abs(alt[:, None] - alt[None, :]) < spacing_m - 1e-6
+        same = np.abs(alt[:, None] - alt[None, :]) < spacing_m - 1e-6
         moved = np.abs(alt - cur) > 0.5
         missed = float(np.nansum(np.abs(alt - req)))
-        both = np.triu(close & near, k=1)
+        both = np.triu(same & near, k=1)
+        both |= ordered & ((cur[:, None] - cur[None, :]) * (alt[:, None] - alt[None, :]) < 0)  # crossing on the way
         # which pair shares: the one near the shortest, but a re-plan moves aircraft for it only to gain more
         # than _MOVE_S of it per aircraft moved
         shared_cost = float(np.sum(weight[both])) + (_MOVE_S * float(moved.sum()) if both.any() else 0.0)
@@ -212,9 +229,13 @@ def altitude_layers(
 
     # the placement order matters when floors or envelopes differ: a few aircraft, every order; more, the heuristic's
     orders = itertools.permutations(base) if n <= _EXHAUSTIVE else iter([base])
+    candidates = (place(order) for order in orders)
+    # and every aircraft staying on the layer it holds, if it may: what a request or a crossing is weighed against
+    on = [np.flatnonzero(np.abs(allowed_layers[i] - cur[i]) < 1e-6) for i in range(n)]
+    if all(len(k) for k in on):
+        candidates = itertools.chain(candidates, [(cur.copy(), [])])
     best = None
-    for order in orders:
-        alt, unmet = place(order)
+    for alt, unmet in candidates:
         key = score(alt, unmet)
         if best is None or key < best[0]:
             best = (key, alt, unmet)
@@ -224,7 +245,11 @@ def altitude_layers(
         (ids[i], ids[j]) for i in range(n) for j in range(i + 1, n)
         if near[i, j] and abs(alt[i] - alt[j]) < spacing_m - 1e-6
     )
-    return LayerAssignment(altitudes_m=alt, layers_m=layers, shared=shared, unmet=tuple(sorted(unmet)))
+    crossing = tuple(
+        (ids[i], ids[j]) for i, j in zip(*np.nonzero(ordered), strict=True)
+        if (cur[i] - cur[j]) * (alt[i] - alt[j]) < 0
+    )
+    return LayerAssignment(altitudes_m=alt, layers_m=layers, shared=shared, crossing=crossing, unmet=tuple(sorted(unmet)))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
