@@ -25,7 +25,7 @@ __all__ = [
 ]
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -582,6 +582,9 @@ class TrackerSettings:
         Position sigma (each axis) of an id-bearing report without a covariance.
     feed_velocity_sigma_m_s : float, m/s
         Velocity sigma (each axis) of an id-bearing report that gives a velocity.
+    feed_timeout_s : float, s
+        An id-bearing track not reported for this long is deleted (the
+        config's ``tracks.timeout_s``).
     id_base : int
         First id given to a track the tracker starts (feed ids are kept as they are).
     """
@@ -601,6 +604,7 @@ class TrackerSettings:
     range_rate: Literal["update", "gate", "ignore"] = "update"
     feed_position_sigma_m: float = 5.0
     feed_velocity_sigma_m_s: float = 1.0
+    feed_timeout_s: float = 10.0
     id_base: int = 1_000_000_000
 
     def __post_init__(self) -> None:
@@ -627,9 +631,12 @@ class TrackSettings:
     Attributes
     ----------
     timeout_s : float
-        Tracks not updated for this long are dropped.
+        Tracks with feed ids not updated for this long are dropped (the
+        tracker's ``feed_timeout_s``; tracks the tracker starts coast for its
+        ``coast_s``).
     gate_m : float
-        Gate for reports without a stable id.
+        No longer used: the tracker gates reports without an id statistically
+        (``tracker.gate_probability``); accepted so that configs keep loading.
     allow : tuple of str or None
         Sender addresses or networks accepted (None: any).
     max_datagram_bytes : int
@@ -642,6 +649,11 @@ class TrackSettings:
     max_datagram_bytes: int = 65_507
     rate_limit_lines_s: float = 20_000.0
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
+
+    def __post_init__(self) -> None:
+        # one key for how long a feed id lives: tracks.timeout_s is the tracker's feed_timeout_s
+        if self.tracker.feed_timeout_s != self.timeout_s:
+            object.__setattr__(self, "tracker", replace(self.tracker, feed_timeout_s=self.timeout_s))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -187,7 +187,7 @@ def test_daemon_warns_once_when_the_planned_altitude_is_barely_above_a_home(capl
     from gcs_planner.app.daemon import Daemon, DaemonOptions
     from gcs_planner.mavlink.fleet import Fleet
     from gcs_planner.tracks.feed import TrackIngest
-    from gcs_planner.tracks.table import TrackTable
+    from gcs_planner.tracks.tracker import MultiTargetTracker
 
     scenario = _scenario()
     scenario = replace(scenario, vehicles=scenario.vehicles[:1], planner=replace(scenario.planner, regroup_period_s=5.0))
@@ -195,7 +195,7 @@ def test_daemon_warns_once_when_the_planned_altitude_is_barely_above_a_home(capl
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=sim.sysids()[0])
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
-    daemon = Daemon(scenario, fleet, None, TrackIngest(scenario.origin, TrackTable()), options=DaemonOptions(takeoff=True),
+    daemon = Daemon(scenario, fleet, None, TrackIngest(scenario.origin, MultiTargetTracker()), options=DaemonOptions(takeoff=True),
                     clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, record=MissionRecord(None))
     caplog.set_level("WARNING", logger="gcs_planner.app.daemon")
     for _ in range(int(20.0 * sim.settings.rate_hz)):

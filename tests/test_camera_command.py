@@ -22,7 +22,7 @@ from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.planning.camera import ground_aim
 from gcs_planner.planning.gimbal import body_yaw_to_earth, vectors_from_pitch_yaw, wrap_deg
 from gcs_planner.tracks.feed import TrackIngest
-from gcs_planner.tracks.table import TrackTable
+from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
 from sitl.testing import MemoryFeed
 
@@ -42,7 +42,7 @@ def _run(*, manager: bool, seconds: float = 14.0, options: DaemonOptions | None 
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255)
-    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, TrackTable()), options=options or DaemonOptions(),
+    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=options or DaemonOptions(),
                     clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
     sent: list = []
     real_send = fleet.send

@@ -15,7 +15,7 @@ from gcs_planner.errors import InputError
 from gcs_planner.app.runtime import FeedClock, ScaledClock, build_daemon, make_clock
 from gcs_planner.text import num, nums
 from gcs_planner.tracks.feed import TrackIngest, open_track_source
-from gcs_planner.tracks.table import TrackTable, TrackTableSettings
+from gcs_planner.tracks.tracker import MultiTargetTracker
 
 
 class _Wall:
@@ -108,7 +108,7 @@ def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
     # the control: the same feed into a table aged on the wall clock (the daemon before --clock feed)
     t = config.runtime.tracks
     control_source = open_track_source(f"udpin:127.0.0.1:{control_feed}")
-    control = TrackIngest(scenario.origin, TrackTable(TrackTableSettings(timeout_s=t.timeout_s, gate_m=t.gate_m)))
+    control = TrackIngest(scenario.origin, MultiTargetTracker(t.tracker))
     stop = threading.Event()
     thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": speedup, "stop": stop}, daemon=True)
     thread.start()
@@ -121,9 +121,9 @@ def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
             lines = control_source.poll(now)
             if lines:
                 control.feed(lines, now)
-            control.table.prune(now)
+            control.flush(now)
             if sim.now_s > 30.0:
-                sizes.append((len(daemon.table), len(control.table)))
+                sizes.append((daemon.track_count(), control.tracker.count(now)))
             time.sleep(0.002)
     finally:
         stop.set()

@@ -76,7 +76,7 @@ def test_ten_thousand_random_datagrams_while_planning() -> None:
             daemon.step()
             time.sleep(0.002)
         plans_before = daemon.plans
-        tracks_before = len(daemon.table)
+        tracks_before = daemon.track_count()
         attacker = threading.Thread(target=flood, daemon=True)
         attacker.start()
         t_flood = sim.now_s
@@ -95,7 +95,7 @@ def test_ten_thousand_random_datagrams_while_planning() -> None:
     assert daemon.plans > plans_before, "planning went on during and after the flood"
     assert daemon.plan_errors == 0
     assert daemon.ingest.stats.malformed > 1000
-    assert len(daemon.table) >= 0.8 * tracks_before, "the valid tracks were kept"
+    assert daemon.track_count() >= 0.8 * tracks_before, "the valid tracks were kept"
     assert daemon.fleet.links[0].stats.bad_frames > 100
     assert set(daemon.fleet.vehicles) >= {1, 2, 3}
     assert all(not r.lost for s, r in daemon.fleet.vehicles.items() if s in (1, 2, 3))

@@ -24,7 +24,7 @@ from gcs_planner.mavlink.mission_job import MissionJob
 from gcs_planner.mavlink.vehicle import CommandMachine
 from gcs_planner.mavlink.tlog import TlogWriter
 from gcs_planner.tracks.feed import TrackIngest
-from gcs_planner.tracks.table import TrackTable
+from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
 from sitl.testing import MemoryFeed
 
@@ -54,7 +54,7 @@ def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = 
     sim.attach(vehicle)
     writer = TlogWriter(tlog, lambda: 1.7e9 + sim.now_s) if tlog else None
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0, tlog=writer)
-    ingest = TrackIngest(scenario.origin, TrackTable())
+    ingest = TrackIngest(scenario.origin, MultiTargetTracker())
     opts = options or DaemonOptions(takeoff=takeoff)
     daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
                     record=record)
@@ -91,7 +91,7 @@ def test_plans_uploads_and_flies_every_aircraft(flown) -> None:
         assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
     # the planner saw the GMTI feed, never ground truth: track ids are the sensor's
     assert daemon.ingest.stats.detections > 1000 and daemon.ingest.stats.malformed == 0
-    assert 150 < len(daemon.table) < 300
+    assert 150 < daemon.track_count() < 300
 
 
 def test_tlog_replays_with_pymavlink(flown) -> None:
@@ -214,13 +214,13 @@ def test_other_vehicle_types_are_listed_and_left_alone() -> None:
 def test_malformed_feed_lines_cost_nothing_else() -> None:
     _, sim, daemon, feed, _ = _rig()
     _run(sim, daemon, 10.0)
-    good = len(daemon.table)
+    good = daemon.track_count()
     for k in range(200):
         feed.lines.append((b'{"v": 1, "kind": "detection", "lat_deg": "north"}', "127.0.0.1:9"))
         feed.lines.append((bytes([k % 256]) * 40, "127.0.0.1:9"))
     _run(sim, daemon, 10.0)
     assert daemon.ingest.stats.malformed == 400
-    assert len(daemon.table) >= 0.8 * good
+    assert daemon.track_count() >= 0.8 * good
     assert daemon.plans >= 1 and daemon.plan_errors == 0
 
 

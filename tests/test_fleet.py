@@ -107,7 +107,7 @@ def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) ->
     from gcs_planner.app.daemon import Daemon
     from gcs_planner.mavlink.link import PymavlinkLink
     from gcs_planner.tracks.feed import TrackIngest
-    from gcs_planner.tracks.table import TrackTable
+    from gcs_planner.tracks.tracker import MultiTargetTracker
 
     scenario = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "paper.yaml")
     def free_port() -> int:
@@ -119,7 +119,7 @@ def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) ->
     heard = PymavlinkLink(f"udpin:127.0.0.1:{free_port()}")
     name = quiet.connection
     t = [100.0]
-    daemon = Daemon(scenario, Fleet([quiet, heard]), None, TrackIngest(scenario.origin, TrackTable()),
+    daemon = Daemon(scenario, Fleet([quiet, heard]), None, TrackIngest(scenario.origin, MultiTargetTracker()),
                     clock=lambda: t[0], protocol_clock=lambda: t[0])
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     caplog.set_level(logging.WARNING, logger="gcs_planner.mavlink.fleet")

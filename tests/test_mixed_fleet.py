@@ -316,7 +316,7 @@ def flown_mixed(tmp_path_factory: pytest.TempPathFactory):
     from gcs_planner.mavlink.fleet import Fleet
     from gcs_planner.mavlink.link import MemoryLink
     from gcs_planner.tracks.feed import TrackIngest
-    from gcs_planner.tracks.table import TrackTable
+    from gcs_planner.tracks.tracker import MultiTargetTracker
     from sitl.sim import Simulation
     from sitl.testing import MemoryFeed
 
@@ -332,7 +332,7 @@ def flown_mixed(tmp_path_factory: pytest.TempPathFactory):
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
-    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, TrackTable()), options=DaemonOptions(),
+    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=DaemonOptions(),
                     clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
     samples = []
     start = time.monotonic()

@@ -90,7 +90,7 @@ def test_daemon_corrects_the_radius_the_sitl_flies_wide_and_keeps_it_across_plan
     from gcs_planner.mavlink.fleet import Fleet
     from gcs_planner.mavlink.link import MemoryLink
     from gcs_planner.tracks.feed import TrackIngest
-    from gcs_planner.tracks.table import TrackTable
+    from gcs_planner.tracks.tracker import MultiTargetTracker
     from sitl.sim import Simulation
     from test_daemon_lockstep import ROOT
 
@@ -104,7 +104,7 @@ def test_daemon_corrects_the_radius_the_sitl_flies_wide_and_keeps_it_across_plan
     sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
-    daemon = Daemon(one, Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0), feed, TrackIngest(one.origin, TrackTable()),
+    daemon = Daemon(one, Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0), feed, TrackIngest(one.origin, MultiTargetTracker()),
                     options=DaemonOptions(), clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
     _run(sim, daemon, 240.0)
     sysid = one.vehicles[0].sysid

@@ -24,7 +24,7 @@ from gcs_planner.mavlink.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.tracks.feed import TrackIngest
-from gcs_planner.tracks.table import TrackTable
+from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
 from sitl.testing import LockstepGcs, MemoryFeed, loiter_mission
 
@@ -41,7 +41,7 @@ def _rig(*, options: DaemonOptions = DaemonOptions()):
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
-    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, TrackTable()), options=options,
+    daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=options,
                     clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
     return scenario, sim, daemon
 
@@ -88,7 +88,7 @@ def test_head_on_pair_is_warned_once_shown_replanned_for_and_cleared(caplog: pyt
         i, j = (t.sysids.tolist().index(s) for s in (1, 2))
         distance.append((sim.now_s, math.hypot(*(t.aircraft_xyz_m[i, :2] - t.aircraft_xyz_m[j, :2]))))
         console = Console(record=True, width=200)
-        console.print(status_table(daemon.status(), tracks=len(daemon.table), plans=daemon.plans,
+        console.print(status_table(daemon.status(), tracks=daemon.track_count(), plans=daemon.plans,
                                    warnings=daemon.current_warnings(), separation=daemon.separation_warnings()))
         shown.append((sim.now_s, daemon.separation_warnings(), console.export_text()))
 

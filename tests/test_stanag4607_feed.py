@@ -19,7 +19,7 @@ from gcs_planner.model import Origin
 from gcs_planner.tracks.dwell import Dwell
 from gcs_planner.tracks.feed import TrackIngest, open_track_source
 from gcs_planner.tracks.stanag4607 import MissionSegment, PacketHeader, encode_dwell_packets
-from gcs_planner.tracks.table import TrackTable
+from gcs_planner.tracks.tracker import MultiTargetTracker
 
 ORIGIN = Origin(lat_deg=55.87, lon_deg=-4.28, alt_m=10.0)
 
@@ -31,8 +31,21 @@ def _packet(t_s: float, k: int = 3, seed: int = 0) -> bytes:
     return encode_dwell_packets(d, ORIGIN, header=PacketHeader(), mission=MissionSegment(reference_date=dt.date(2026, 1, 1)))[0]
 
 
+def _moving_packet(t_s: float, k: int, seed: int = 0) -> bytes:
+    """k targets at a few m/s, seen by a radar 20 km west: their positions at t_s and consistent range rates."""
+    rng = np.random.default_rng(seed)
+    base, vel = rng.uniform(-500, 500, (k, 2)), rng.uniform(-3, 3, (k, 2))
+    pos = base + vel * t_s
+    sensor = np.array([-20_000.0, 0.0, 8_000.0])
+    los = np.column_stack([pos - sensor[:2], np.full(k, -sensor[2])])
+    rr = np.sum(los[:, :2] * vel, axis=1) / np.linalg.norm(los, axis=1)
+    d = Dwell(t_s=t_s, positions_m=pos, position_cov_m2=np.tile(np.eye(2) * 25.0, (k, 1, 1)), sensor_m=sensor,
+              range_rate_m_s=rr, range_rate_sigma_m_s=np.full(k, 0.5))
+    return encode_dwell_packets(d, ORIGIN, header=PacketHeader(), mission=MissionSegment(reference_date=dt.date(2026, 1, 1)))[0]
+
+
 def _ingest(src, consumer=None) -> TrackIngest:
-    return TrackIngest(ORIGIN, TrackTable(), format=src.format, stream=src.stream, dwell_consumer=consumer)
+    return TrackIngest(ORIGIN, MultiTargetTracker(), format=src.format, stream=src.stream, dwell_consumer=consumer)
 
 
 def _drain(src, ingest, want_dwells: int, timeout_s: float = 3.0) -> None:
@@ -64,18 +77,23 @@ def test_udp_datagrams_of_several_packets_and_a_bad_one() -> None:
     assert ingest.stats.malformed == 2 and ingest.decoder.stats.problems["truncated packet"] == 1
 
 
-def test_udp_default_consumer_feeds_the_track_table_without_ids() -> None:
+def test_udp_dwells_go_to_the_tracker_which_confirms_the_targets_they_show() -> None:
     src = open_track_source("stanag4607+udpin:127.0.0.1:0")
     ingest = _ingest(src)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        tx.sendto(_packet(1.0, k=4), src.address)
+        tx.sendto(_moving_packet(1.0, k=4), src.address)
         _drain(src, ingest, 1)
+        assert ingest.tracker.count(time.monotonic()) == 0  # one dwell: tentative tracks only
+        for t in (2.0, 3.0, 4.0):
+            tx.sendto(_moving_packet(t, k=4), src.address)
+        _drain(src, ingest, 4)
     finally:
         tx.close()
         src.close()
-    tracks = ingest.table.tracks()
-    assert len(tracks.ids) == 4 and np.all(tracks.ids >= ingest.table.settings.anonymous_id_base)
+    tracks = ingest.tracker.tracks(time.monotonic())
+    assert ingest.tracker.dwells == 4 and len(tracks.ids) == 4
+    assert np.all(tracks.ids >= ingest.tracker.settings.id_base)
 
 
 def test_tcp_server_stream_across_chunks_and_reconnect() -> None:
@@ -148,7 +166,7 @@ def test_file_replay_is_paced_by_the_dwell_times(tmp_path: Path) -> None:
 
 
 def test_bad_packets_are_logged_at_most_once_per_10_s(caplog: pytest.LogCaptureFixture) -> None:
-    ingest = TrackIngest(ORIGIN, TrackTable(), format="stanag4607")
+    ingest = TrackIngest(ORIGIN, MultiTargetTracker(), format="stanag4607")
     with caplog.at_level(logging.WARNING, logger="gcs_planner.tracks.feed"):
         for now in (0.0, 1.0, 2.0, 9.9, 10.5):
             ingest.feed([(b"\xff" * 50, "file"), (_packet(now), "file")], now)
@@ -168,7 +186,7 @@ def _sitl_dwells(config: str, origin: Origin, n: int, speedup: float) -> tuple[l
     """At least ``n`` dwells that ``gcs-sitl --tracks-format stanag4607`` sends over UDP, as the planner reads them."""
     src = open_track_source("stanag4607+udpin:127.0.0.1:0")
     got: list[Dwell] = []
-    ingest = TrackIngest(origin, TrackTable(), format=src.format, dwell_consumer=lambda d, stamp: got.append(d))
+    ingest = TrackIngest(origin, MultiTargetTracker(), format=src.format, dwell_consumer=lambda d, stamp: got.append(d))
     cmd = [sys.executable, "-m", "sitl.cli", config, "--tracks-format", "stanag4607",
            "--tracks-out", f"udp:127.0.0.1:{src.address[1]}", "--speedup", str(speedup)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -229,16 +247,19 @@ def test_daemon_tracks_option_takes_stanag4607(tmp_path: Path) -> None:
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         assert daemon.ingest.format == "stanag4607"
-        tx.sendto(b"\x01" * 64 + _packet(1.0, k=6), ("127.0.0.1", feed_port))
+        tx.sendto(b"\x01" * 64 + _moving_packet(1.0, k=6), ("127.0.0.1", feed_port))
         deadline = time.monotonic() + 3.0
-        while daemon.ingest.stats.dwells < 1 and time.monotonic() < deadline:
-            daemon.step()
-            time.sleep(0.01)
+        for want, t in enumerate((2.0, 3.0, 4.0, None), start=1):
+            while daemon.ingest.stats.dwells < want and time.monotonic() < deadline:
+                daemon.step()
+                time.sleep(0.01)
+            if t is not None:
+                tx.sendto(_moving_packet(t, k=6), ("127.0.0.1", feed_port))
     finally:
         tx.close()
         daemon.close(grace_s=0.0)
-    assert daemon.ingest.stats.dwells == 1 and daemon.ingest.stats.malformed == 1
-    assert len(daemon.table) == 6
+    assert daemon.ingest.stats.dwells == 4 and daemon.ingest.stats.malformed == 1
+    assert daemon.track_count() == 6  # the tracker confirmed the six targets of the four dwells
 
 
 @pytest.mark.slow

@@ -7,12 +7,13 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gcs_planner.errors import LinkError
 from gcs_planner.model import Origin
 from gcs_planner.tracks.feed import TrackIngest, open_track_source
-from gcs_planner.tracks.table import TrackTable
+from gcs_planner.tracks.tracker import MultiTargetTracker
 
 ORIGIN = Origin(lat_deg=55.8721, lon_deg=-4.2882, alt_m=0.0)
 
@@ -39,10 +40,10 @@ def test_udp_datagrams_with_good_and_bad_lines() -> None:
             s.sendto(_det(1) + b"\n" + b"garbage\n" + _det(2) + b"\n", ("127.0.0.1", port))
             s.sendto(b'{"v": 1, "kind": "scan", "t_s": 1.0, "scan": 1, "count": 2}\n', ("127.0.0.1", port))
         lines = _poll_until(src, 4)
-        ingest = TrackIngest(ORIGIN, TrackTable())
+        ingest = TrackIngest(ORIGIN, MultiTargetTracker())
         assert ingest.feed(lines, 1.0) == 2
         assert ingest.stats.malformed == 1 and ingest.stats.scans == 1
-        tr = ingest.table.tracks()
+        tr = ingest.tracker.tracks(1.0)  # the scan record closed the dwell; feed ids skip association
         assert tr.ids.tolist() == [1, 2]
         assert tr.positions_m[1, 1] == pytest.approx(22.3, abs=0.2)  # 2e-4 deg north
         assert lines[0][1].startswith("127.0.0.1:")
@@ -108,9 +109,10 @@ def test_file_replay_is_paced_by_the_records_time(tmp_path: Path) -> None:
 
 
 def test_allow_list_and_rate_limit() -> None:
-    ingest = TrackIngest(ORIGIN, TrackTable(), allow=["10.0.0.0/8"], rate_limit_lines_s=5)
+    ingest = TrackIngest(ORIGIN, MultiTargetTracker(), allow=["10.0.0.0/8"], rate_limit_lines_s=5)
     ingest.feed([(_det(1), "127.0.0.1:5000"), (_det(2), "10.1.2.3:5000")], 0.0)
-    assert ingest.stats.dropped_sender == 1 and ingest.table.tracks().ids.tolist() == [2]
+    assert ingest.flush(2.0) == 1 and ingest.stats.unended_scans == 1  # no scan record: taken after scan_wait_s
+    assert ingest.stats.dropped_sender == 1 and ingest.tracker.tracks(2.0).ids.tolist() == [2]
     ingest.feed([(_det(i), "10.1.2.3:5000") for i in range(10, 30)], 0.0)
     assert ingest.stats.dropped_rate > 0
 
@@ -128,3 +130,44 @@ def test_port_in_use() -> None:
             open_track_source(f"udpin:127.0.0.1:{first.address[1]}")
     finally:
         first.close()
+
+
+def _radar(x_m: float, t: float, scan: int) -> bytes:
+    """An id-less radar record (no velocity) at x_m east of the origin, about."""
+    return json.dumps({"v": 1, "kind": "detection", "t_s": t, "scan": scan, "lat_deg": ORIGIN.lat_deg,
+                       "lon_deg": ORIGIN.lon_deg + x_m / 62_500.0, "sigma_m": 5.0}).encode()
+
+
+def _scan(t: float, scan: int, count: int) -> bytes:
+    return json.dumps({"v": 1, "kind": "scan", "t_s": t, "scan": scan, "count": count}).encode()
+
+
+def test_json_scans_become_dwells_and_the_tracker_confirms_id_less_targets() -> None:
+    from dataclasses import replace
+
+    from gcs_planner.tracks.dwell import Dwell
+
+    got: list[tuple[Dwell, float]] = []
+    tracker = MultiTargetTracker()
+
+    def take(d: Dwell, stamp: float) -> None:  # what the default consumer does, recorded
+        got.append((d, stamp))
+        tracker.update(replace(d, t_s=stamp))
+
+    ingest = TrackIngest(ORIGIN, tracker, dwell_consumer=take)
+    for k in range(4):  # two targets, one standing 300 m east of the other, every 5 s
+        t = 5.0 * k
+        lines = [(_radar(0.0, t, k), "udp:1"), (_radar(300.0, t, k), "udp:1"), (_scan(t, k, 2), "udp:1")]
+        assert ingest.feed(lines, 100.0 + t) == 2
+    assert [len(d) for d, _ in got] == [2, 2, 2, 2] and [s for _, s in got] == [100.0, 105.0, 110.0, 115.0]
+    assert np.all(got[0][0].track_ids == 0)  # no ids: the tracker associates them
+    tr = tracker.tracks(115.0)
+    assert len(tr.ids) == 2 and np.all(tr.ids >= tracker.settings.id_base)
+    assert sorted(tr.positions_m[:, 0].round(-1).tolist()) == pytest.approx([0.0, 300.0], abs=15.0)
+    # an empty scan is a dwell (both missed); a scan without its scan record is taken when the next one begins
+    ingest.feed([(_scan(20.0, 4, 0), "udp:1"), (_radar(0.0, 25.0, 5), "udp:1"), (_radar(0.0, 30.0, 6), "udp:1")], 130.0)
+    assert [len(d) for d, _ in got[4:]] == [0, 1] and ingest.stats.unended_scans == 1
+    assert ingest.flush(131.0) == 0 and ingest.flush(132.0) == 1 and len(got) == 7  # scan 6, 2 s after its record
+    # a scan record that counts more detections than arrived (a lost datagram) is counted
+    ingest.feed([(_radar(0.0, 35.0, 7), "udp:1"), (_scan(35.0, 7, 3), "udp:1")], 135.0)
+    assert ingest.stats.incomplete_scans == 1 and ingest.stats.dwells == 8

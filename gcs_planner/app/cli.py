@@ -317,7 +317,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if console is not None:
             with Live(console=console, refresh_per_second=2, transient=False) as view:
                 def show() -> None:
-                    view.update(status_table(daemon.status(), tracks=len(daemon.table), plans=daemon.plans,
+                    view.update(status_table(daemon.status(), tracks=daemon.track_count(), plans=daemon.plans,
                                              warnings=daemon.current_warnings(),
                                              separation=daemon.separation_warnings()))
 

@@ -72,7 +72,7 @@ from ..planning.radius import RadiusLoop, commanded_radius_m, lap_radius, next_g
 from ..planning.pipeline import PlanningContext, build_plan
 from ..text import group_label, num
 from ..tracks.feed import TrackIngest, TrackSource
-from ..tracks.table import TrackTable
+from ..tracks.tracker import MultiTargetTracker
 
 _log = logging.getLogger("gcs_planner.app.daemon")
 
@@ -229,7 +229,7 @@ class Daemon:
         self.fleet = fleet
         self.source = source
         self.ingest = ingest
-        self.table: TrackTable = ingest.table
+        self.tracker: MultiTargetTracker = ingest.tracker
         self.options = options
         self.clock = clock
         self.protocol_clock = protocol_clock
@@ -285,7 +285,7 @@ class Daemon:
         self._finish_jobs(pnow)
         if self.options.radius_loop.enabled:
             self._measure_radii(pnow)
-        self.table.prune(now)
+        self.ingest.flush(now)
         if self._plan_due(now):
             self._plan(now, pnow)
         if now >= self._next_phase_s:
@@ -635,7 +635,7 @@ class Daemon:
             xyz.append((float(e), float(n), max(home_above_origin + snap.alt_rel_m, 1.0)))
         if not recs:
             return
-        tracks = self.table.tracks(now)
+        tracks = self.tracker.tracks(now)
         aims = np.full((len(recs), 2), np.nan)
         groups: list[np.ndarray] = []
         tasks = self._camera_tasks()
@@ -710,7 +710,7 @@ class Daemon:
         if now >= self._next_plan:
             return True
         if self._pending_event is None and self.options.replan_track_change > 0:
-            n = len(self.table)
+            n = self.tracker.count(now)
             base = max(self._tracks_at_plan, 1)
             if abs(n - self._tracks_at_plan) / base > self.options.replan_track_change:
                 self._pending_event = f"track count {self._tracks_at_plan} -> {n}"
@@ -769,7 +769,7 @@ class Daemon:
             _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)%s", reason, hint)
             self._next_plan = now + min(5.0, self.scenario.planner.regroup_period_s)
             return
-        tracks = self.table.tracks(now)
+        tracks = self.tracker.tracks(now)
         self._tracks_at_plan = len(tracks)
         rng = np.random.default_rng([self.scenario.planner.seed, self.plans])
         flown = {None if rec.circle is None else rec.circle[:4] for rec, _ in pairs}  # each on its own layer
@@ -1109,11 +1109,15 @@ class Daemon:
             )
         return rows
 
+    def track_count(self) -> int:
+        """Tracks the planner plans from now (the tracker's confirmed and coasting ones)."""
+        return self.tracker.count(self.clock())
+
     def summary(self) -> dict[str, Any]:
         return {
             "plans": self.plans,
             "plan_errors": self.plan_errors,
-            "tracks": len(self.table),
+            "tracks": self.track_count(),
             "feed": {k: getattr(self.ingest.stats, k) for k in self.ingest.stats.__slots__},
             "uploads": len(self.upload_times_s),
         }

@@ -184,7 +184,7 @@ def run_demo(
             for a in plan.assignment.assignments:
                 if a.vehicle_id in sysids and a.group_id in centroid:
                     aims[sysids.index(a.vehicle_id)] = centroid[a.group_id]
-        known = daemon.table.tracks(sim.now_s).positions_m
+        known = daemon.tracker.tracks(sim.now_s).positions_m
         known = known[scenario.area.contains(known)]
         reached = _reached_boresights(sim) if scenario.camera.gimbal.model == "slew" else None
         sample = _Sample(t_s=truth.time_s, uav_xyz=truth.aircraft_xyz_m, targets_xy=truth.target_xy_m, modes=truth.modes,
@@ -197,7 +197,7 @@ def run_demo(
             on_progress(DemoProgress(
                 sim_s=sample.t_s, total_s=end_s, wall_s=time.monotonic() - t0, visible_now=v,
                 visible_mean=float(np.mean(visible_list)) if visible_list else None, plans=daemon.plans,
-                uploads=len(daemon.upload_times_s), tracks=len(daemon.table), vehicles=tuple(daemon.status()),
+                uploads=len(daemon.upload_times_s), tracks=daemon.track_count(), vehicles=tuple(daemon.status()),
                 warnings=tuple(daemon.current_warnings()),
                 separation=tuple(daemon.separation_warnings()),
             ))

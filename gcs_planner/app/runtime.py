@@ -35,7 +35,7 @@ from ..config.runtime_config import RuntimeConfig
 from ..scenario import Scenario
 from ..exports.plan_json import plan_to_json
 from ..tracks.feed import TrackIngest, open_track_source
-from ..tracks.table import TrackTable, TrackTableSettings
+from ..tracks.tracker import MultiTargetTracker
 
 _log = logging.getLogger("gcs_planner.app.daemon")
 
@@ -218,8 +218,7 @@ def build_daemon(
     fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=link_settings.heartbeat_timeout_s,
                   position_timeout_s=link_settings.position_timeout_s, tlog=writer)
     t = runtime.tracks
-    table = TrackTable(TrackTableSettings(timeout_s=t.timeout_s, gate_m=t.gate_m))
-    ingest = TrackIngest(scenario.origin, table, allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s,
+    ingest = TrackIngest(scenario.origin, MultiTargetTracker(t.tracker), allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s,
                          format=source.format if source is not None else "json",
                          stream=source.stream if source is not None else False,
                          feed_clock=clock if isinstance(clock, FeedClock) else None)

@@ -1,9 +1,9 @@
 """Reading the GMTI feed: sources (UDP, TCP, a recorded file) and ingestion.
 
 Sources give raw lines; :class:`TrackIngest` validates each one
-(:func:`~gcs_planner.tracks.gmti.parse_line`), converts detections to local
-ENU through the origin and folds them into a
-:class:`~gcs_planner.tracks.table.TrackTable`.  A bad line is counted and
+(:func:`~gcs_planner.tracks.gmti.parse_line`), gathers each scan's
+detections into a dwell in local ENU through the origin and hands it to the
+multi-target tracker (:class:`~gcs_planner.tracks.tracker.MultiTargetTracker`).  A bad line is counted and
 logged (at most one log line per ``log_every_s`` with the count since) and
 never costs the valid lines around it.
 
@@ -32,7 +32,7 @@ second; every drop is counted.
 
 from __future__ import annotations
 
-__all__ = ["STANAG_PREFIX", "DwellConsumer", "FeedStats", "TrackIngest", "TrackSource", "dwell_reports", "open_track_source"]
+__all__ = ["STANAG_PREFIX", "DwellConsumer", "FeedStats", "TrackIngest", "TrackSource", "open_track_source"]
 
 import errno
 import ipaddress
@@ -40,20 +40,18 @@ import json
 import logging
 import socket
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from ..errors import LinkError
-from ..geo import geodetic_to_enu
 from ..mavlink.hostport import parse_host_port
 from ..model import Origin
 from .dwell import Dwell
-from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, parse_line, split_lines
+from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, dwell_from_records, parse_line, split_lines
 from .stanag4607 import DEFAULT_MAX_PACKET_BYTES, Problem, Stanag4607Decoder, scan_stream
-from .table import TrackReport, TrackTable
+from .tracker import MultiTargetTracker
 
 _log = logging.getLogger(__name__)
 
@@ -76,6 +74,9 @@ class FeedStats:
     dropped_rate: int = 0
     packets: int = 0
     dwells: int = 0
+    incomplete_scans: int = 0
+    unended_scans: int = 0
+    out_of_order: int = 0
     last_error: str = ""
 
 
@@ -366,13 +367,27 @@ def open_track_source(spec: str, *, max_datagram_bytes: int = 65_507, max_line_b
 
 
 class TrackIngest:
-    """Validate feed lines and fold them into the track table (mutable).
+    """Validate the feed and take it into the multi-target tracker (mutable).
+
+    JSON lines are gathered per sender and scan: a scan's detection records
+    become one :class:`~gcs_planner.tracks.dwell.Dwell`
+    (:func:`~gcs_planner.tracks.gmti.dwell_from_records`) when its scan
+    record arrives, stamped with the daemon time of that record, and the
+    tracker takes it (:class:`~gcs_planner.tracks.tracker.MultiTargetTracker`:
+    records with ids skip association).  A scan whose scan record never comes
+    (a feed that sends none, or a lost datagram) is taken when the same
+    sender's next scan begins, or ``scan_wait_s`` after its last record, and
+    counted and logged.  A scan with no detections is a dwell too: the tracks
+    were looked for and not seen.  STANAG 4607 dwells go to the tracker as they
+    are decoded.
 
     Parameters
     ----------
     origin : Origin
         ENU origin for the lat/lon of detections.
-    table : TrackTable
+    tracker : MultiTargetTracker
+        Where the dwells go (on the daemon's clock: each dwell's ``t_s`` is
+        its stamp).
     allow : sequence of str, optional
         Sender addresses or networks (``127.0.0.1``, ``10.0.0.0/8``) accepted;
         None accepts every sender.
@@ -382,24 +397,25 @@ class TrackIngest:
         Rate limit of the malformed-line log.
     feed_clock : object with ``observe(t_s) -> float``, optional
         The daemon's clock when it follows the feed (``--clock feed``): every
-        valid record's ``t_s`` advances it, and detections are stamped with
-        the daemon time of their own ``t_s`` instead of the time they arrived.
+        valid record's ``t_s`` advances it, and dwells are stamped with the
+        daemon time of their own ``t_s`` instead of the time they arrived.
     format : "json" or "stanag4607"
         What the source's items are (its ``format``): JSON lines, or STANAG
         4607 byte chunks (rate-limited per chunk).
     stream : bool
         STANAG 4607 chunks continue one another per sender (TCP; the source's ``stream``).
     dwell_consumer : callable (Dwell, stamp_s) -> None, optional
-        Where decoded STANAG 4607 dwells go; by default :func:`dwell_reports`
-        into ``table`` (temporary, until the tracker takes them).
+        Where dwells go instead of ``tracker`` (tests, recorders).
     max_packet_bytes : int
         Largest STANAG 4607 packet accepted.
+    scan_wait_s : float, s
+        How long after its last record a JSON scan without its scan record is taken as it is.
     """
 
     def __init__(
         self,
         origin: Origin,
-        table: TrackTable,
+        tracker: MultiTargetTracker,
         *,
         allow: Sequence[str] | None = None,
         rate_limit_lines_s: float = 20_000.0,
@@ -409,6 +425,7 @@ class TrackIngest:
         stream: bool = False,
         dwell_consumer: DwellConsumer | None = None,
         max_packet_bytes: int = DEFAULT_MAX_PACKET_BYTES,
+        scan_wait_s: float = 2.0,
     ) -> None:
         if format not in ("json", "stanag4607"):
             raise ValueError(f"unknown feed format {format!r}")
@@ -416,9 +433,10 @@ class TrackIngest:
         self.format = format
         self.stream = stream
         self.decoder = Stanag4607Decoder(origin, max_packet_bytes=max_packet_bytes) if format == "stanag4607" else None
-        self.dwell_consumer: DwellConsumer = dwell_consumer or (lambda d, stamp: table.update(dwell_reports(d, stamp)))
+        self.tracker = tracker
+        self.dwell_consumer: DwellConsumer = dwell_consumer or self._track
         self.feed_clock = feed_clock
-        self.table = table
+        self.scan_wait_s = float(scan_wait_s)
         self.stats = FeedStats()
         self.rate = rate_limit_lines_s
         self._tokens = rate_limit_lines_s
@@ -427,7 +445,15 @@ class TrackIngest:
         self._log_every = log_every_s
         self._last_log = -1e18
         self._unlogged = 0
+        self._last_scan_log = -1e18
+        self._pending: dict[str, _Scan] = {}
         self.last_scan_t_s: float | None = None
+
+    def _track(self, dwell: Dwell, stamp_s: float) -> None:
+        before = self.tracker.out_of_order_dwells
+        self.tracker.update(replace(dwell, t_s=float(stamp_s)))
+        if self.tracker.out_of_order_dwells > before:
+            self.stats.out_of_order += 1
 
     def _allowed(self, sender: str) -> bool:
         if self._allow is None or sender == "file":
@@ -447,8 +473,7 @@ class TrackIngest:
         self._last_refill = now_s
         if self.decoder is not None:
             return self._feed_stanag(lines, now_s)
-        reports: list[TrackReport] = []
-        lat, lon = [], []
+        accepted = 0
         for line, sender in lines:
             self.stats.lines += 1
             if not self._allowed(sender):
@@ -464,26 +489,46 @@ class TrackIngest:
                 self._malformed(str(exc), now_s)
                 continue
             stamp = now_s if self.feed_clock is None else float(self.feed_clock.observe(rec.t_s))
+            pending = self._pending.get(sender)
+            if pending is not None and pending.scan != rec.scan:
+                self._take_unended(sender, now_s)
+                pending = None
             if isinstance(rec, ScanEnd):
                 self.stats.scans += 1
                 self.last_scan_t_s = rec.t_s
+                dets = pending.detections if pending is not None else []
+                self._pending.pop(sender, None)
+                if rec.count != len(dets):
+                    self.stats.incomplete_scans += 1
+                self.dwell_consumer(dwell_from_records(dets, rec, self.origin), stamp)
+                self.stats.dwells += 1
                 continue
             assert isinstance(rec, Detection)
             self.stats.detections += 1
-            lat.append(rec.lat_deg)
-            lon.append(rec.lon_deg)
-            reports.append(
-                TrackReport(t_s=stamp, track_id=rec.track_id, position_m=(0.0, 0.0), velocity_m_s=(rec.ve_m_s, rec.vn_m_s))
-            )
-        if reports:
-            e, n, _ = geodetic_to_enu(lat, lon, [0.0] * len(lat), lat0_deg=self.origin.lat_deg, lon0_deg=self.origin.lon_deg, alt0_m=self.origin.alt_m)
-            e_arr, n_arr = np.atleast_1d(e), np.atleast_1d(n)
-            reports = [
-                TrackReport(t_s=r.t_s, track_id=r.track_id, position_m=(float(x), float(y)), velocity_m_s=r.velocity_m_s)
-                for r, x, y in zip(reports, e_arr, n_arr, strict=True)
-            ]
-            self.table.update(reports)
-        return len(reports)
+            accepted += 1
+            if pending is None:
+                pending = self._pending[sender] = _Scan(scan=rec.scan, t_s=rec.t_s, stamp_s=stamp, since_s=now_s)
+            pending.detections.append(rec)
+            pending.t_s, pending.stamp_s, pending.since_s = max(pending.t_s, rec.t_s), max(pending.stamp_s, stamp), now_s
+        return accepted
+
+    def flush(self, now_s: float) -> int:
+        """Take every JSON scan whose last record is ``scan_wait_s`` old without its scan record; returns how many."""
+        late = [sender for sender, p in self._pending.items() if now_s - p.since_s >= self.scan_wait_s]
+        for sender in late:
+            self._take_unended(sender, now_s)
+        return len(late)
+
+    def _take_unended(self, sender: str, now_s: float) -> None:
+        p = self._pending.pop(sender)
+        self.stats.unended_scans += 1
+        if now_s - self._last_scan_log >= self._log_every:
+            _log.warning("track feed: scan %d from %s had no scan record: taken as a dwell at t_s %.3f (%d detection(s))",
+                         p.scan, sender, p.t_s, len(p.detections))
+            self._last_scan_log = now_s
+        end = ScanEnd(t_s=p.t_s, scan=p.scan, count=len(p.detections))
+        self.dwell_consumer(dwell_from_records(p.detections, end, self.origin), p.stamp_s)
+        self.stats.dwells += 1
 
     def _feed_stanag(self, chunks: list[tuple[bytes, str]], now_s: float) -> int:
         assert self.decoder is not None
@@ -523,15 +568,14 @@ class TrackIngest:
             self._last_log = now_s
 
 
-def dwell_reports(dwell: Dwell, stamp_s: float) -> list[TrackReport]:
-    """TEMPORARY: a dwell's detections as id-less :class:`TrackReport` objects for the
-    current :class:`TrackTable` to gate (velocity unknown: zero), until the
-    multi-target tracker consumes dwells directly.
+@dataclass(slots=True)
+class _Scan:
+    """A JSON scan being read (mutable): its detections so far and the latest time among them."""
 
-    Parameters
-    ----------
-    dwell : Dwell
-    stamp_s : float, s
-        The reports' time on the daemon's clock.
-    """
-    return [TrackReport(t_s=stamp_s, track_id=None, position_m=(float(x), float(y))) for x, y in dwell.positions_m.tolist()]
+    scan: int
+    t_s: float
+    stamp_s: float
+    since_s: float
+    detections: list[Detection] = field(default_factory=list)
+
+

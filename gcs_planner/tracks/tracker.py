@@ -58,7 +58,8 @@ A constant-velocity Kalman filter per track in local ENU metres (state
   benchmark and make a track that pd misses take clutter at crossings);
 - **feed ids**: a report with a track id (the legacy JSON feed) skips
   association and updates (or starts, confirmed) the track of that id, with
-  its velocity when it gives one.
+  its velocity when it gives one; it is kept ``feed_timeout_s`` without a
+  report (``tracks.timeout_s``: the feed decides when a track is lost).
 
 Time comes only from :attr:`Dwell.t_s` and the ``now_s`` arguments (the
 feed's clock), never from the wall clock: a feed simulated at 20x ages tracks
@@ -275,7 +276,7 @@ class MultiTargetTracker:
     def estimates(self, now_s: float) -> TrackEstimates:
         """Confirmed and coasting tracks predicted to ``now_s`` (feed clock, s; not before the latest dwell)."""
         t = max(float(now_s), self._t_last) if self.dwells else float(now_s)
-        keep = self._confirmed & (t - self._t_update <= self.settings.coast_s)
+        keep = self._confirmed & (t - self._t_update <= self._lifetime_s())
         x, p = self._x[keep], self._p[keep]
         if self.dwells:
             x, p = _predict(x, p, np.full(len(x), t - self._t_last), self.settings.process_noise_m2_s3)
@@ -296,6 +297,15 @@ class MultiTargetTracker:
         """The planner's tracks: :meth:`estimates` as :class:`~gcs_planner.model.Tracks`."""
         return self.estimates(now_s).tracks()
 
+    def count(self, now_s: float) -> int:
+        """How many tracks :meth:`estimates` reports at ``now_s`` (confirmed, not expired)."""
+        t = max(float(now_s), self._t_last) if self.dwells else float(now_s)
+        return int(np.count_nonzero(self._confirmed & (t - self._t_update <= self._lifetime_s())))
+
+    def _lifetime_s(self) -> np.ndarray:
+        """(tracks,) s: how long each track is kept without a report (``coast_s``; a feed id's ``feed_timeout_s``)."""
+        return np.where(self._feed, self.settings.feed_timeout_s, self.settings.coast_s)
+
     # ------------------------------------------------------------------ input
 
     def update(self, dwell: Dwell) -> None:
@@ -314,7 +324,7 @@ class MultiTargetTracker:
             self._x, self._p = _predict(self._x, self._p, np.full(len(self._x), dt_s), st.process_noise_m2_s3)
         self._t_last = t
         self.dwells += 1
-        expired = self._confirmed & (t - self._t_update > st.coast_s)
+        expired = self._confirmed & (t - self._t_update > self._lifetime_s())
         if expired.any():
             self._keep(~expired)
         n_old = len(self._ids)
