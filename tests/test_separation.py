@@ -17,6 +17,7 @@ from gcs_planner.model import Building, CircleSpec, Tracks, VehicleState
 from gcs_planner.planning.clearance import circle_path_m, densify_m, leg_floor_m, leg_floors_m, transition_clears
 from gcs_planner.planning.pipeline import build_plan
 from gcs_planner.planning.separation import altitude_layers, check_separation, predict_conflicts, predict_paths
+from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.transition import plan_transition
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -487,6 +488,29 @@ def test_two_aircraft_that_start_on_one_layer_join_the_way_that_parts_them_soone
     quickest = [plan_transition(v, plan.circles[0], two.airframe, two.planner.transition) for v in two.vehicles]
     assert parted_s(plan.transitions) < parted_s(quickest)
     assert plan.separation.conflicts == ()
+    # and every path judged is the path flown: inside the geofence, no waypoint dropped from a mission
+    assert all(fence_contains(two.geofence, tr.states[:, 1:3]).all() for tr in plan.transitions)
+    assert not any("outside the geofence" in w for w in plan.warnings), plan.warnings
+
+
+def test_the_parting_search_and_the_other_joins_keep_inside_the_geofence() -> None:
+    """A join that parts a pair sooner but leaves the fence would lose its waypoints outside (the path flown is
+    not the path judged): the searches skip it.  The paper's start over two layers, headings and target noise
+    drawn: before the fix 20 of 60 such plans dropped waypoints (seeds 0 and 5 among them)."""
+    s = load_scenario(PAPER)
+    two = replace(s, airframe=replace(s.airframe, altitude_min_m=80.0))
+    parted = 0
+    for seed in (0, 5, 6, 7, 45, 48, 50):
+        rng = np.random.default_rng(seed)
+        course = rng.uniform(0.0, 2.0 * np.pi)
+        vehicles = tuple(replace(v, course_rad=course) for v in two.vehicles)
+        tracks = replace(two.targets, positions_m=two.targets.positions_m + rng.normal(0.0, 15.0, two.targets.positions_m.shape))
+        plan = build_plan(tracks, vehicles, two, rng=np.random.default_rng(seed), clock=lambda: 0.0)
+        assert not any("outside the geofence" in w for w in plan.warnings), (seed, plan.warnings)
+        for tr in plan.transitions:
+            assert fence_contains(two.geofence, tr.states[:, 1:3]).all(), (seed, tr.vehicle_id)
+        parted += any("part sooner" in w for w in plan.warnings)
+    assert parted >= 3  # the search still parts pairs, inside the fence
 
 
 def test_a_transition_that_would_leave_the_geofence_joins_its_circle_at_another_point() -> None:

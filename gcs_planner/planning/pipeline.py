@@ -755,6 +755,8 @@ def _separate(
                     continue
                 if len(buildings) and not clears(i, tr)[layer]:
                     continue
+                if fence is not None and not _inside(fence, tr):  # its waypoints outside would be dropped
+                    continue
                 trial = list(new_transitions)
                 trial[i] = tr
                 if not involved(who, trial, kept):
@@ -817,7 +819,8 @@ def _separate(
                                     lambda i, phi: plan_transition(vehicles[i], circle_of[assignments[i].group_id], frames[i],
                                                                    planner.transition, join_angle_rad=phi,
                                                                    wind_m_s=vehicle_wind(vehicles[i], planner)),
-                                    lambda i, tr: not len(buildings) or bool(clears(i, tr)[int(np.argmin(np.abs(grid - alts[i])))]),
+                                    lambda i, tr: ((fence is None or _inside(fence, tr))
+                                                   and (not len(buildings) or bool(clears(i, tr)[int(np.argmin(np.abs(grid - alts[i])))]))),
                                     warnings)
     report = judge(new_transitions, kept)
     for pair in sorted(loitering_close):
@@ -845,8 +848,8 @@ def _part_soonest(
     More aircraft than layers (the paper's start: three aircraft 20 m apart, and
     buildings that rule out the lowest layer) leave a pair on one layer that only
     flying apart separates.  For each such pair, the later id first, every join
-    point of its circle is tried (clear of the buildings at its layer, no new
-    conflict); the one kept parts the pair soonest by the minimum plus the
+    point of its circle is tried (inside the geofence, clear of the buildings at
+    its layer, no new conflict); the one kept parts the pair soonest by the minimum plus the
     margin (``parting``: flown paths stray from the predicted ones), then has the
     least predicted time inside the minima over all pairs, then joins soonest.
     """
