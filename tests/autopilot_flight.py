@@ -446,6 +446,17 @@ class Flight:
     def in_auto(self, hb: Heartbeat) -> bool:
         return hb.custom_mode == self.auto_mode
 
+    def settled_on_circle(self, center_m: tuple[float, float], radius_m: float, tolerance: float, seconds: float) -> bool:
+        """Whether every position of the last ``seconds`` of autopilot time is within ``tolerance`` of the circle.
+
+        An aircraft still converging on a radius just corrected (the radius loop) passes through the band
+        on its way; settled, it stays in it."""
+        pos = self.positions()
+        if not pos or pos[-1].t_s - pos[0].t_s < seconds:
+            return False
+        recent = [p for p in pos if p.t_s >= pos[-1].t_s - seconds]
+        return all(abs(math.hypot(p.e_m - center_m[0], p.n_m - center_m[1]) - radius_m) <= tolerance * radius_m for p in recent)
+
     def on_circle(self, center_m: tuple[float, float], radius_m: float, tolerance: float = 0.15) -> bool:
         """Whether the newest position is within ``tolerance`` (fraction) of the circle's radius."""
         pos = self.positions()

@@ -343,7 +343,8 @@ def test_a_link_silenced_for_10_s_is_lost_then_recovered_and_nothing_is_uploaded
 
     sysid = flight.ap.sysid
     center, radius = _latest_circle(flight)
-    flight.wait_for(lambda: flight.on_circle(center, radius, 0.10), TAKEOFF_TIMEOUT_S, "the aircraft on its circle")
+    # settled on it: not in the band on the way from a radius the radius loop just corrected (ArduPlane, 166 m to 150 m)
+    flight.wait_for(lambda: flight.settled_on_circle(center, radius, 0.10, 20.0), TAKEOFF_TIMEOUT_S, "the aircraft on its circle")
     run = len(flight.runs) - 1
     wall0, t0_s = time.time(), flight.now_s()
     flight.proxy.set_faults(to_target=Faults(loss=1.0), to_client=Faults(loss=1.0))
