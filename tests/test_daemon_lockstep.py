@@ -310,7 +310,11 @@ def test_geofence_clipping_is_logged_once_while_it_persists_and_again_when_it_re
         present = [key in keys for keys in seen]
         returns = sum(1 for i, p in enumerate(present) if p and (i == 0 or not present[i - 1]))
         assert keys1.count(key) == returns, (key, keys1.count(key), present)
-    assert any("dropped" in r.fields["warning"] for r in phase1)  # waypoints outside the fence dropped: WARNING too
+    # a transition re-planned to stay inside the fence: a WARNING too, and no waypoint dropped (the path judged is flown)
+    moved = [r for r in phase1 if "transition planned to another join point of its circle to stay inside the geofence"
+             in r.fields["warning"]]
+    assert moved and all(r.levelno == logging.WARNING for r in moved)
+    assert not any("dropped" in r.fields["warning"] for r in phase1)
     assert daemon.active_warnings.get(clip, "").startswith("group 0: loiter circle of group 0 moved")  # the live status
 
     caplog.clear()
