@@ -89,7 +89,7 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 @pytest.mark.integration
-def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
+def test_feed_clock_keeps_the_tracks_true_against_a_sitl_at_10x() -> None:
     """The SITL at 10x over real UDP: tracks age on the feed's time, not on the wall clock."""
     from sitl.endpoints import open_endpoints
     from sitl.gmti import open_feed
@@ -138,4 +138,6 @@ def test_feed_clock_keeps_the_track_table_true_against_a_sitl_at_10x() -> None:
     assert abs(clock() - sim.now_s) < 3.0, "the daemon's clock ran with the simulation, not the wall"
     print(f"targets {n_targets}; tracks with the feed clock {ours.min()}-{ours.max()}, with the wall clock {wall.min()}-{wall.max()}")
     assert ours.max() < 1.3 * n_targets, (ours.max(), n_targets)
-    assert wall.max() > 1.5 * n_targets, "without the feed clock the table holds stale tracks"  # the issue: 350-530
+    # the issue: the track table of the time held 350-530 on the wall clock; the tracker on the wall clock 298-392
+    # (feed ids live tracks.timeout_s of wall time, ten times as long in simulated time)
+    assert wall.max() > 1.3 * n_targets, "without the feed clock the tracker holds stale tracks"
