@@ -68,8 +68,7 @@ def test_metric_properties(x, y, c):
 
 
 def test_matches_stone_soup_on_random_sets():
-    ss = pytest.importorskip("stonesoup", reason="stonesoup (the benchmark extra) is not installed")
-    del ss
+    # stonesoup is a test dependency (pyproject's test extra): without it this fails, it does not skip
     from stonesoup.measures import Euclidean
     from stonesoup.metricgenerator.ospametric import GOSPAMetric
     from stonesoup.types.state import State
