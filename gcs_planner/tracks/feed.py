@@ -475,14 +475,8 @@ class TrackIngest:
             return self._feed_stanag(lines, now_s)
         accepted = 0
         for line, sender in lines:
-            self.stats.lines += 1
-            if not self._allowed(sender):
-                self.stats.dropped_sender += 1
+            if not self._admit(sender, 1.0):
                 continue
-            if self._tokens < 1.0:
-                self.stats.dropped_rate += 1
-                continue
-            self._tokens -= 1.0
             try:
                 rec = parse_line(line)
             except TrackFormatError as exc:
@@ -500,8 +494,7 @@ class TrackIngest:
                 self._pending.pop(sender, None)
                 if rec.count != len(dets):
                     self.stats.incomplete_scans += 1
-                self.dwell_consumer(dwell_from_records(dets, rec, self.origin), stamp)
-                self.stats.dwells += 1
+                self._take(dets, rec, stamp)
                 continue
             assert isinstance(rec, Detection)
             self.stats.detections += 1
@@ -526,22 +519,31 @@ class TrackIngest:
             _log.warning("track feed: scan %d from %s had no scan record: taken as a dwell at t_s %.3f (%d detection(s))",
                          p.scan, sender, p.t_s, len(p.detections))
             self._last_scan_log = now_s
-        end = ScanEnd(t_s=p.t_s, scan=p.scan, count=len(p.detections))
-        self.dwell_consumer(dwell_from_records(p.detections, end, self.origin), p.stamp_s)
+        self._take(p.detections, ScanEnd(t_s=p.t_s, scan=p.scan, count=len(p.detections)), p.stamp_s)
+
+    def _take(self, detections: list[Detection], end: ScanEnd, stamp_s: float) -> None:
+        """One JSON scan's records as a dwell, to the consumer."""
+        self.dwell_consumer(dwell_from_records(detections, end, self.origin), stamp_s)
         self.stats.dwells += 1
+
+    def _admit(self, sender: str, cost: float) -> bool:
+        """Count an item and say whether it passes the allow-list and the rate limit (``cost`` tokens)."""
+        self.stats.lines += 1
+        if not self._allowed(sender):
+            self.stats.dropped_sender += 1
+            return False
+        if cost and self._tokens < 1.0:
+            self.stats.dropped_rate += 1
+            return False
+        self._tokens -= cost
+        return True
 
     def _feed_stanag(self, chunks: list[tuple[bytes, str]], now_s: float) -> int:
         assert self.decoder is not None
         accepted = 0
         for data, sender in chunks:
-            self.stats.lines += 1
-            if not self._allowed(sender):
-                self.stats.dropped_sender += 1
+            if not self._admit(sender, 1.0 if data else 0.0):  # an empty chunk (a stream's end) costs nothing
                 continue
-            if data and self._tokens < 1.0:
-                self.stats.dropped_rate += 1
-                continue
-            self._tokens -= 1.0 if data else 0.0
             before = self.decoder.stats.packets
             dwells = self.decoder.feed(data, stream=sender if self.stream else "", final=not self.stream or not data)
             self.stats.packets += self.decoder.stats.packets - before

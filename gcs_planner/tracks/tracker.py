@@ -275,8 +275,7 @@ class MultiTargetTracker:
 
     def estimates(self, now_s: float) -> TrackEstimates:
         """Confirmed and coasting tracks predicted to ``now_s`` (feed clock, s; not before the latest dwell)."""
-        t = max(float(now_s), self._t_last) if self.dwells else float(now_s)
-        keep = self._confirmed & (t - self._t_update <= self._lifetime_s())
+        t, keep = self._reported(now_s)
         x, p = self._x[keep], self._p[keep]
         if self.dwells:
             x, p = _predict(x, p, np.full(len(x), t - self._t_last), self.settings.process_noise_m2_s3)
@@ -299,8 +298,12 @@ class MultiTargetTracker:
 
     def count(self, now_s: float) -> int:
         """How many tracks :meth:`estimates` reports at ``now_s`` (confirmed, not expired)."""
+        return int(np.count_nonzero(self._reported(now_s)[1]))
+
+    def _reported(self, now_s: float) -> tuple[float, np.ndarray]:
+        """The time reported at (not before the latest dwell) and which tracks are reported then."""
         t = max(float(now_s), self._t_last) if self.dwells else float(now_s)
-        return int(np.count_nonzero(self._confirmed & (t - self._t_update <= self._lifetime_s())))
+        return t, self._confirmed & (t - self._t_update <= self._lifetime_s())
 
     def _lifetime_s(self) -> np.ndarray:
         """(tracks,) s: how long each track is kept without a report (``coast_s``; a feed id's ``feed_timeout_s``)."""
