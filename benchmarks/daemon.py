@@ -8,7 +8,7 @@ loop, and so its answer to each mission request, steps every 20 ms / speedup
 of wall time.  Its GMTI feed is slowed to one scan per wall second, as a real
 feed.  The ground station talks to it over real UDP sockets.
 
-* planning cycle: from the start of a plan (about 200 tracks in the table) to
+* planning cycle: from the start of a plan (about 200 tracks from the tracker) to
   every aircraft's new mission acknowledged, then to every mission verified by
   download and the aircraft switched to AUTO;
 * upload: a 30-item mission to one aircraft, MISSION_COUNT to MISSION_ACK.
@@ -73,7 +73,7 @@ def main() -> None:
     tracks: list[int] = []
     try:
         end = time.monotonic() + 60
-        while time.monotonic() < end and (daemon.plans < 1 or len(daemon.table) < 150 or any(
+        while time.monotonic() < end and (daemon.plans < 1 or daemon.track_count() < 150 or any(
             r.job is None or not r.job.done for r in daemon.fleet.vehicles.values())):
             daemon.step()
             time.sleep(0.001)

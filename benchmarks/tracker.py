@@ -84,21 +84,23 @@ def simulate(n_dwells: int, rng: np.random.Generator, false_alarms: float = N_FA
     truth = Tracks(ids=np.arange(1, N_TARGETS + 1), positions_m=start, velocities_m_s=np.zeros((N_TARGETS, 2)))
     trigger = np.random.default_rng(rng.integers(2**63))
 
-    def hide_now(uav_xyz: np.ndarray, targets_xyz: np.ndarray) -> np.ndarray:
-        # the SITL's trigger is a camera's view; here a random one, so some targets dash off and hide for 30 s
-        return trigger.random((len(uav_xyz), len(targets_xyz))) < HIDE_RATE_S * STEP_S
+    def seen_at_random(origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        # the SITL's trigger is a camera's view; here a camera that sees everything below it through a line of sight
+        # open at random, so some targets dash off and hide for 30 s ("blocked" is the line-of-sight function's answer)
+        return trigger.random(len(origins)) >= HIDE_RATE_S * STEP_S
 
     world = World(
-        buildings=[], area=AREA, camera=Camera(fov_deg=60.0, range_max_m=1_000.0), tracks=truth,
-        settings=TargetSettings(), los=_clear, visible=hide_now, rng=rng,
+        buildings=[], area=AREA, camera=Camera(fov_deg=179.0, range_max_m=5_000.0), tracks=truth,
+        settings=TargetSettings(), los=_clear, camera_los=seen_at_random, rng=rng,
     )
+    down = np.array([[0.0, 0.0, -1.0]])
     radar = GmtiRadar(settings=replace(RADAR, false_alarms_per_km2=false_alarms / AREA_KM2), area=AREA, los=_clear)
     uav = np.array([[250.0, 350.0, 100.0]])  # the point the hiding targets run from
     scans, t = [], 0.0
     for k in range(n_dwells):
         t_dwell = k * RADAR.revisit_s
         while t < t_dwell - 1e-9:
-            world.step(uav, t, STEP_S)
+            world.step(uav, t, STEP_S, boresight=down)
             t += STEP_S
         tg = world.targets
         dwell = radar.dwell(t_dwell, tg.positions_m, tg.velocities_m_s, rng)
