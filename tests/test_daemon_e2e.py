@@ -100,6 +100,9 @@ def flight():
         seen_plans = daemon.plans
         while sim.now_s < t_s and time.monotonic() < end:
             daemon.step()
+            rec = daemon.fleet.vehicles.get(2)
+            if rec is not None and rec.lost and not any(what == "lost" for _, what in events):
+                events.append((sim.now_s, "lost"))  # when the ground station knew (1 s of wall time: 20 s simulated)
             if daemon.plans != seen_plans and daemon.plan is not None and daemon.plan.assignment is not None:
                 seen_plans = daemon.plans
                 log_plans.append((sim.now_s, tuple(sorted(a.vehicle_id for a in daemon.plan.assignment.assignments))))
@@ -154,8 +157,10 @@ def test_visible_fraction_is_reported(flight) -> None:
 def test_stopped_aircraft_is_rediscovered_and_planned_again(flight) -> None:
     events, plans = flight["events"], flight["plans"]
     assert flight["lost_seen"], "the silent aircraft was marked lost"
-    t_cut, t_back = events[0][0], events[1][0]
-    during = [v for t, v in plans if t_cut + 5 < t < t_back]
+    at = {what: t for t, what in events}
+    t_back = at["restored"]
+    # every plan made while the ground station knew aircraft 2 lost leaves it out (before it knew, it may not)
+    during = [v for t, v in plans if at["lost"] <= t < t_back]
     after = [v for t, v in plans if t > t_back]
     assert during and all(2 not in v for v in during), "re-planned for the two remaining aircraft"
     assert after and (1, 2, 3) in after, "planned for again once it came back"
