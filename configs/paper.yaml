@@ -18,6 +18,8 @@ vehicles:
   - {id: 3, sysid: 3, position_m: [0, 220], heading_deg: 90, speed_m_s: 25}
 targets: []
 targets_random: {count: 200, seed: 11, speed_max_m_s: 20, margin_m: 0}
+# the tracker matched to the SITL radar's clutter (sitl.gmti.false_alarms_per_km2: 1)
+tracks: {tracker: {clutter_per_km2: 1}}
 planner:
   groups: 3
   regroup_period_s: 60

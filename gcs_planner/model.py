@@ -220,12 +220,20 @@ class Camera:
     of the known targets as possible) or ``centroid`` (the paper's reading:
     each camera stares at its group's centroid on the ground).  ``gimbal`` is
     the mount that carries out the pointing (:class:`Gimbal`).
+    ``search_weight`` (``max_coverage`` only): each point of a grid over the
+    area's free ground, ``search_spacing_m`` apart, counts this much of a
+    target when the cones are placed, so that among aims holding about as
+    many tracked targets the one looking over more ground wins (targets a
+    GMTI radar has lost, stopped or hidden, are still there); 0 turns it off.
+    The default, 0.02, was chosen on the design seed 777 (README, "Figure 8").
     """
 
     fov_deg: float
     range_max_m: float
     boresight: Literal["centroid", "max_coverage"] = "max_coverage"
     gimbal: Gimbal = Gimbal()
+    search_weight: float = 0.02
+    search_spacing_m: float = 25.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -552,6 +552,14 @@ class TrackerSettings:
     coast_s : float, s
         A confirmed track not detected for this long (feed time) is deleted;
         until then it coasts (predicted, its covariance growing) and is reported.
+    coast_predict_s : float, s
+        A coasting track is reported (:meth:`~gcs_planner.tracks.tracker.MultiTargetTracker.estimates`)
+        predicted on its last velocity for at most this long after its last
+        detection, then still, where it had got to: a target the radar lost
+        has most likely stopped (below the minimum detectable velocity) or
+        gone behind a building, where evasive targets hold.  The filter's own
+        state coasts on at constant velocity (association and stitching are
+        unchanged); None (default) reports the constant-velocity prediction.
     process_noise_m2_s3 : float, m^2/s^3
         Power spectral density of the white-noise acceleration of the
         constant-velocity model.
@@ -596,6 +604,7 @@ class TrackerSettings:
     confirm_n: int = 5
     confirm_score: float = 3.0
     coast_s: float = 30.0
+    coast_predict_s: float | None = None
     process_noise_m2_s3: float = 0.1
     maneuver_noise_m2_s3: float = 0.0
     stop_probability: float = 0.0
@@ -614,6 +623,8 @@ class TrackerSettings:
             raise ValueError(f"detection_probability {self.detection_probability:g} must be in (0, 1)")
         if not 1 <= self.confirm_m <= self.confirm_n:
             raise ValueError(f"confirm_m {self.confirm_m} must be between 1 and confirm_n ({self.confirm_n})")
+        if self.coast_predict_s is not None and not self.coast_predict_s >= 0.0:
+            raise ValueError(f"coast_predict_s {self.coast_predict_s:g} must not be negative")
         if not 0.0 <= self.stop_probability < 1.0:
             raise ValueError(f"stop_probability {self.stop_probability:g} must be in [0, 1)")
         if self.stitch_noise_m2_s3 < 0.0:

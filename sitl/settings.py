@@ -2,7 +2,7 @@
 
 Every key has a default, so a config without ``sitl:`` runs the paper's
 set-up: aircraft airborne at their configured position, heading and speed,
-50 Hz, no wind, evasive targets, a 1 Hz GMTI feed with 5 m noise.
+50 Hz, no wind, evasive targets, the stand-off GMTI radar (a scan every 5 s, no ids).
 
 Example::
 
@@ -19,7 +19,7 @@ Example::
       wind: {speed_m_s: 0, from_heading_deg: 0}
       targets: {evasion: hide, evasion_trigger: camera, hide_from: visible, speed_max_m_s: 20, update_hz: 10,
                 hide_search_m: 200, hide_candidates: 24, hide_hold_s: 30}
-      gmti: {model: legacy, rate_hz: 1, sigma_m: 5, sigma_v_m_s: 0.5, pd: 0.9, clutter_per_scan: 2,
+      gmti: {model: radar, rate_hz: 1, sigma_m: 5, sigma_v_m_s: 0.5, pd: 0.9, clutter_per_scan: 2,
              id_renew_prob: 0.005, drop_after_misses: 3,
              # model: radar (sitl/radar.py) reads these instead of rate_hz .. drop_after_misses (pd is shared)
              revisit_s: 5, standoff_m: 20000, standoff_bearing_deg: 180, platform_alt_m: 8000,
@@ -74,7 +74,7 @@ class TargetsModel(_Section):
 
 
 class GmtiModel(_Section):
-    model: Literal["legacy", "radar"] = "legacy"
+    model: Literal["legacy", "radar"] = "radar"
     rate_hz: _PosReal = 1.0
     sigma_m: _NonNeg = 5.0
     sigma_v_m_s: _NonNeg = 0.5
@@ -164,7 +164,7 @@ class TargetSettings:
 class GmtiSettings:
     """GMTI sensor emulation.
 
-    ``model`` picks the sensor: ``legacy`` (:class:`sitl.gmti.GmtiSensor`: track ids,
+    ``model`` picks the sensor (default ``radar``): ``legacy`` (:class:`sitl.gmti.GmtiSensor`: track ids,
     full velocities, sees through buildings; reads ``rate_hz`` to
     ``drop_after_misses``) or ``radar`` (:class:`sitl.radar.GmtiRadar`: a stand-off
     platform on its own orbit, line of sight, a minimum detectable velocity, noise in
@@ -173,7 +173,7 @@ class GmtiSettings:
     every key's meaning, default and source.
     """
 
-    model: Literal["legacy", "radar"] = "legacy"
+    model: Literal["legacy", "radar"] = "radar"
     rate_hz: float = 1.0
     sigma_m: float = 5.0
     sigma_v_m_s: float = 0.5

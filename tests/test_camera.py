@@ -14,7 +14,8 @@ from gcs_planner.planning.camera import (
     judge_visible,
     point_cameras,
 )
-from gcs_planner.planning.city import FreeGround, random_buildings, sample_free_ground
+from gcs_planner.errors import InputError
+from gcs_planner.planning.city import FreeGround, random_buildings, sample_free_ground, search_grid
 from gcs_planner.planning.line_of_sight import LineOfSight
 
 AREA = Area(x_min_m=0.0, x_max_m=500.0, y_min_m=0.0, y_max_m=700.0)
@@ -115,3 +116,53 @@ def test_free_ground_is_outside_every_footprint(city) -> None:
     clear = ground.clear_path(a, b)
     assert clear.any() and not clear.all()
     assert not clear[~ground.outside(a)].any()  # a path from inside a building is never clear
+
+
+def test_search_grid_covers_the_free_ground_of_the_area(city) -> None:
+    buildings, _ = city
+    pts = search_grid(buildings, AREA, 25.0)
+    assert AREA.contains(pts).all() and FreeGround(buildings).outside(pts).all()
+    everything = search_grid((), AREA, 25.0)
+    assert len(everything) == 21 * 29  # 500 m and 700 m at 25 m, both ends included
+    gaps = np.diff(np.unique(everything[:, 0]))
+    np.testing.assert_allclose(gaps, 25.0)
+    assert 0.5 * len(everything) < len(pts) < len(everything)  # the footprints' points are gone
+    with pytest.raises(InputError, match="spacing"):
+        search_grid(buildings, AREA, 0.0)
+
+
+def test_search_points_choose_between_aims_that_hold_the_same_targets() -> None:
+    """A camera whose targets the others already hold turns to the search points; no tracked target is given up
+    for ground, and a weight of 0 is the unweighted search bit for bit."""
+    los = LineOfSight.from_buildings(())
+    uav = np.array([[0.0, 0.0, 100.0], [0.0, 50.0, 100.0]])
+    tgt = np.array([[0.0, 0.0, 0.0], [10.0, 5.0, 0.0], [-10.0, 10.0, 0.0]])  # under both: either camera holds them all
+    east = np.column_stack([np.linspace(50.0, 300.0, 26), np.full(26, 50.0), np.zeros(26)])
+    plain = boresight_max_coverage(uav, tgt, CAMERA, los=los, joint=True)
+    assert np.array_equal(plain, boresight_max_coverage(uav, tgt, CAMERA, los=los, joint=True, search_xyz=east,
+                                                        search_weight=0.0))
+    searching = boresight_max_coverage(uav, tgt, CAMERA, los=los, joint=True, search_xyz=east, search_weight=0.01)
+    assert camera_visible(los, uav, searching, tgt, CAMERA).any(axis=0).all()  # every target still held
+    ground = [int(camera_visible(los, uav, b, east, CAMERA).any(axis=0).sum()) for b in (plain, searching)]
+    assert ground[1] > ground[0] + 3  # and more of the ground in view
+    assert searching[:, 0].max() > 0.3  # one camera looks east, over the search points, the other holds the targets
+    # a target is worth more than all the ground: two targets west stay in view
+    two = np.array([[-150.0, 0.0, 0.0], [-200.0, 0.0, 0.0]])
+    west = boresight_max_coverage(uav[:1], two, CAMERA, los=los, search_xyz=east, search_weight=0.01)
+    assert camera_visible(los, uav[:1], west, two, CAMERA).all()
+
+
+def test_point_cameras_passes_the_search_points_with_the_camera_weight(city) -> None:
+    buildings, los = city
+    rng = np.random.default_rng(6)
+    uav, tgt = _scene(rng, 3, 40)
+    inside = AREA.contains(tgt[:, :2])
+    search = search_grid(buildings, AREA, 50.0)
+    cam = Camera(fov_deg=90.0, range_max_m=400.0, search_weight=0.02)
+    aims = np.full((3, 2), np.nan)
+    bore = point_cameras(uav, cam, los=los, area=AREA, picture_xy=tgt[:, :2], aims_xy=aims, search_xy=search)
+    want = boresight_max_coverage(uav, tgt[inside], cam, los=los, joint=True,
+                                  search_xyz=np.column_stack([search, np.zeros(len(search))]), search_weight=0.02)
+    assert np.array_equal(bore, want)
+    off = point_cameras(uav, CAMERA, los=los, area=AREA, picture_xy=tgt[:, :2], aims_xy=aims, search_xy=search)
+    assert np.array_equal(off, boresight_max_coverage(uav, tgt[inside], CAMERA, los=los, joint=True))

@@ -42,6 +42,8 @@ FULL = copy.deepcopy(DOWNTOWN)
 FULL["origin"]["alt_m"] = 12.5
 FULL["airframe"]["altitude_min_m"] = 70
 FULL["camera"]["boresight"] = "centroid"
+FULL["camera"]["search_weight"] = 0.2
+FULL["camera"]["search_spacing_m"] = 30
 FULL["camera"]["gimbal"] = {"model": "ideal", "pitch_min_deg": -80, "pitch_max_deg": 10, "yaw_min_deg": -170,
                             "yaw_max_deg": 170, "slew_rate_deg_s": 60, "command_rate_hz": 5}
 FULL["planner"].update({
@@ -70,7 +72,7 @@ FULL["sitl"] = {"start": "ground", "rate_hz": 60, "nav_rate_hz": 20, "initial_mo
                 "targets": {"evasion": "none", "evasion_trigger": "nadir", "hide_from": "nearest", "speed_max_m_s": 10, "update_hz": 5,
                             "hide_search_m": 100, "hide_candidates": 12, "hide_hold_s": 10},
                 "gmti": {"rate_hz": 2, "sigma_m": 3, "sigma_v_m_s": 0.2, "pd": 0.8, "clutter_per_scan": 1,
-                         "id_renew_prob": 0.01, "drop_after_misses": 2, "model": "radar", "revisit_s": 4,
+                         "id_renew_prob": 0.01, "drop_after_misses": 2, "model": "legacy", "revisit_s": 4,
                          "standoff_m": 15000, "standoff_bearing_deg": 90, "platform_alt_m": 6000, "orbit": "circle",
                          "orbit_radius_m": 5000, "orbit_leg_m": 10000, "platform_speed_m_s": 150, "mdv_m_s": 2,
                          "sigma_range_m": 5, "sigma_azimuth_mrad": 2, "sigma_range_rate_m_s": 0.3,
@@ -79,7 +81,7 @@ FULL["link"] = {"sysid": 250, "heartbeat_timeout_s": 3, "position_timeout_s": 2.
 FULL["tracks"] = {"timeout_s": 5, "gate_m": 20, "allow": ["127.0.0.1", "10.0.0.0/8"], "max_datagram_bytes": 1000,
                   "rate_limit_lines_s": 100,
                   "tracker": {"gate_probability": 0.99, "detection_probability": 0.8, "clutter_per_km2": 50, "confirm_m": 2,
-                              "confirm_n": 4, "confirm_score": 5, "coast_s": 20, "process_noise_m2_s3": 2, "initial_speed_sigma_m_s": 8,
+                              "confirm_n": 4, "confirm_score": 5, "coast_s": 20, "coast_predict_s": 3, "process_noise_m2_s3": 2, "initial_speed_sigma_m_s": 8,
                               "maneuver_noise_m2_s3": 15, "stop_probability": 0.2, "stitch_noise_m2_s3": 10,
                               "range_rate": "gate", "feed_position_sigma_m": 4, "feed_velocity_sigma_m_s": 2}}
 FULL["daemon"] = {"verify_uploads": False, "replan_track_change": 0.5, "replan_on_loss": False, "circle_tolerance_m": 10,

@@ -284,6 +284,30 @@ def test_stop_hypothesis_coasts_a_vanished_target_near_where_it_vanished(stop_pr
         assert np.sqrt(e.covariances[0, 0, 0]) > 0.2 * (run_on - e.positions_m[0, 0])
 
 
+@pytest.mark.parametrize("horizon_s", [0.0, 7.0])
+def test_coasting_track_is_reported_still_after_the_coast_prediction_horizon(horizon_s):
+    """``coast_predict_s``: a lost target is reported where its track had got to ``horizon_s`` after its last
+    detection, still; the filter itself coasts on, and a detected track is reported as the filter has it."""
+    free, held = MultiTargetTracker(TrackerSettings()), MultiTargetTracker(TrackerSettings(coast_predict_s=horizon_s))
+    for k in range(6):  # 10 m/s east, last seen at x = 250 m, t = 25 s; a second target, standing, always seen
+        for tr in (free, held):
+            tr.update(_dwell(5.0 * k, [[10.0 * 5.0 * k, 0.0], [0.0, 300.0]]))
+    for k in range(6, 10):
+        for tr in (free, held):
+            tr.update(_dwell(5.0 * k, [[0.0, 300.0]]))
+    a, b = free.estimates(47.0), held.estimates(47.0)
+    ia, ib = np.argsort(a.positions_m[:, 1]), np.argsort(b.positions_m[:, 1])
+    a_pos, b_pos, b_vel = a.positions_m[ia], b.positions_m[ib], b.velocities_m_s[ib]
+    assert list(b.coasting[ib]) == [True, False] and b.since_update_s[ib][0] == pytest.approx(22.0)
+    v = a.velocities_m_s[ia][0]
+    assert v[0] == pytest.approx(10.0, abs=1.0)
+    np.testing.assert_allclose(b_pos[0], a_pos[0] - v * (22.0 - horizon_s), atol=1e-9)  # the prediction stopped at horizon_s
+    assert b_vel[0].tolist() == [0.0, 0.0]
+    np.testing.assert_array_equal(b_pos[1], a_pos[1])  # the detected track: as it is
+    np.testing.assert_array_equal(b.covariances[ib], a.covariances[ia])  # the uncertainty still grows
+    np.testing.assert_array_equal(held._x, free._x)  # the filter's state: unchanged
+
+
 def _config(tracker: dict) -> dict:
     with open("configs/paper.yaml") as f:
         d = yaml.safe_load(f)
@@ -293,9 +317,12 @@ def _config(tracker: dict) -> dict:
 
 def test_config_keys(monkeypatch):
     monkeypatch.chdir(__file__.rsplit("/tests/", 1)[0])
-    cfg = config_from_mapping(_config({"coast_s": 45, "confirm_m": 2, "confirm_n": 4, "range_rate": "gate"}))
+    cfg = config_from_mapping(_config({"coast_s": 45, "confirm_m": 2, "confirm_n": 4, "range_rate": "gate", "coast_predict_s": 5}))
     t = cfg.runtime.tracks.tracker
-    assert (t.coast_s, t.confirm_m, t.confirm_n, t.range_rate) == (45, 2, 4, "gate")
+    assert (t.coast_s, t.confirm_m, t.confirm_n, t.range_rate, t.coast_predict_s) == (45, 2, 4, "gate", 5)
+    assert config_from_mapping(_config({})).runtime.tracks.tracker.coast_predict_s is None
+    with pytest.raises(ConfigError, match="tracks.tracker.coast_predict_s"):
+        config_from_mapping(_config({"coast_predict_s": -1}))
     with pytest.raises(ConfigError, match="tracks.tracker.coast: unknown key"):
         config_from_mapping(_config({"coast": 45}))
     with pytest.raises(ConfigError, match="confirm_m 6 must be between 1 and confirm_n"):

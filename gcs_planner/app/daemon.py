@@ -650,7 +650,8 @@ class Daemon:
         uav = np.array(xyz)
         try:
             bore = point_cameras(uav, self.scenario.camera, los=self.context.los, area=self.scenario.area,
-                                 picture_xy=tracks.positions_m, aims_xy=aims, groups_xy=groups)
+                                 picture_xy=tracks.positions_m, aims_xy=aims, groups_xy=groups,
+                                 search_xy=self.context.search_xy)
         except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
             _log.error("camera pointing failed: %s: %s", type(exc).__name__, exc)
             return

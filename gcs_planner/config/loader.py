@@ -270,6 +270,8 @@ _Camera = _settings(
     range_max_m=PositiveReal,
     boresight=Literal["centroid", "max_coverage"],
     gimbal=_Gimbal,
+    search_weight=NonNegReal,
+    search_spacing_m=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=5, le=1000)],
 )
 
 
@@ -482,6 +484,7 @@ _Tracker = _settings(
     confirm_n=Annotated[int, Field(strict=True, ge=1, le=50)],
     confirm_score=Real,
     coast_s=NonNegReal,
+    coast_predict_s=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)] | None,
     process_noise_m2_s3=PositiveReal,
     maneuver_noise_m2_s3=NonNegReal,
     stop_probability=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=1)],

@@ -188,6 +188,7 @@ def point_cameras(
     picture_xy: np.ndarray,
     aims_xy: np.ndarray,
     groups_xy: Sequence[np.ndarray] | None = None,
+    search_xy: np.ndarray | None = None,
 ) -> np.ndarray:
     """Boresights by the ``camera.boresight`` policy, from what the ground station knows.
 
@@ -213,6 +214,9 @@ def point_cameras(
         group; NaN for a UAV without a task.
     groups_xy : sequence of a (k_i, 2) float arrays, optional
         The picture's points of each UAV's group; None: aim at ``aims_xy``.
+    search_xy : (p, 2) float, ENU m, optional
+        The search points of the joint ``max_coverage`` aim, each counting
+        ``camera.search_weight`` of a target (``PlanningContext.search_xy``).
 
     Returns
     -------
@@ -227,7 +231,11 @@ def point_cameras(
         inside = area.contains(picture)
         if inside.any():
             xyz = np.column_stack([picture[inside], np.zeros(int(inside.sum()))])
-            return boresight_max_coverage(uav, xyz, camera, los=los, joint=True)
+            search = None if search_xy is None else np.asarray(search_xy, dtype=float).reshape(-1, 2)
+            if search is not None and len(search):
+                search = np.column_stack([search, np.zeros(len(search))])
+            return boresight_max_coverage(uav, xyz, camera, los=los, joint=True, search_xyz=search,
+                                          search_weight=camera.search_weight)
     for i, aim in enumerate(np.asarray(aims_xy, dtype=float).reshape(-1, 2)):
         if np.isnan(aim).any():
             continue
@@ -278,6 +286,8 @@ def boresight_max_coverage(
     refine_iterations: int = 2,
     chunk: int = 64,
     joint: bool = False,
+    search_xyz: np.ndarray | None = None,
+    search_weight: float = 0.0,
 ) -> np.ndarray:
     """Boresights that put as many targets as possible inside each camera cone.
 
@@ -307,6 +317,12 @@ def boresight_max_coverage(
         given all the others (kept when the union does not shrink).  The union
         is never smaller than with independent aims.  Without it every UAV is
         aimed on its own.
+    search_xyz : (p, 3) float, ENU m, optional
+        Search points: ground where a target nobody tracks may be (the
+        area's free ground on a grid).  Each held counts ``search_weight``
+        of a target; they are not candidate axes of their own, so they only
+        decide between aims that hold about as many of the targets.
+    search_weight : float
 
     Returns
     -------
@@ -317,62 +333,73 @@ def boresight_max_coverage(
     tgt = _check_points("targets_xyz", targets_xyz)
     if len(tgt) == 0:
         raise InputError("boresight_max_coverage needs at least one target")
-    rel = tgt[None, :, :] - uav[:, None, :]  # (a, n, 3)
+    n = len(tgt)
+    weight = np.ones(n)
+    points = tgt
+    if search_xyz is not None and search_weight > 0.0:
+        extra = _check_points("search_xyz", search_xyz)
+        points = np.concatenate([tgt, extra])
+        weight = np.concatenate([weight, np.full(len(extra), float(search_weight))])
+    rel = points[None, :, :] - uav[:, None, :]  # (a, m, 3): the targets, then the search points
     dist = np.linalg.norm(rel, axis=2)
     unit = np.divide(rel, dist[..., None], out=np.zeros_like(rel), where=dist[..., None] > 0)
     usable = dist <= camera.range_max_m
     if los is not None:
         ua, tn = np.nonzero(usable)
         if len(ua):
-            usable[ua, tn] = ~los.blocked(uav[ua], tgt[tn])
+            usable[ua, tn] = ~los.blocked(uav[ua], points[tn])
     cos_half = np.cos(np.radians(0.5 * camera.fov_deg)) - 1e-12
     centroid_dir = boresight_towards(uav, tgt.mean(axis=0))
     best = np.empty_like(uav)
     for s in range(0, len(uav), chunk):
         sl = slice(s, s + chunk)
         u, ok = unit[sl], usable[sl]
-        cands = np.concatenate([centroid_dir[sl, None, :], u], axis=1)  # (c, n + 1, 3)
+        cands = np.concatenate([centroid_dir[sl, None, :], u[:, :n]], axis=1)  # (c, n + 1, 3): the targets' axes only
         zero = np.linalg.norm(cands, axis=2) == 0
         cands[zero] = [0.0, 0.0, -1.0]
-        held = (np.einsum("cmk,cnk->cmn", cands, u) >= cos_half) & ok[:, None, :]
-        pick = held.sum(axis=2).argmax(axis=1)
+        held = (np.einsum("cjk,cmk->cjm", cands, u) >= cos_half) & ok[:, None, :]
+        pick = (held @ weight).argmax(axis=1)
         axis = cands[np.arange(len(pick)), pick]
-        count = held[np.arange(len(pick)), pick].sum(axis=1)
+        count = held[np.arange(len(pick)), pick] @ weight
         for _ in range(refine_iterations):
-            inside = (np.einsum("ck,cnk->cn", axis, u) >= cos_half) & ok
-            mean = np.einsum("cn,cnk->ck", inside.astype(float), u)
+            inside = (np.einsum("ck,cmk->cm", axis, u) >= cos_half) & ok
+            mean = np.einsum("cm,cmk->ck", inside * weight, u)
             norm = np.linalg.norm(mean, axis=1)
             new = np.divide(mean, norm[:, None], out=axis.copy(), where=norm[:, None] > 0)
-            new_count = ((np.einsum("ck,cnk->cn", new, u) >= cos_half) & ok).sum(axis=1)
+            new_count = ((np.einsum("ck,cmk->cm", new, u) >= cos_half) & ok) @ weight
             better = new_count >= count
             axis[better] = new[better]
             count = np.where(better, new_count, count)
         best[sl] = axis
     if joint and len(uav) > 1:
-        return _joint_coverage(centroid_dir, unit, usable, cos_half, refine_iterations, start=best)
+        return _joint_coverage(centroid_dir, unit, usable, cos_half, refine_iterations, start=best, weight=weight, n=n)
     return best
 
 
-def _aim_one(centroid_dir: np.ndarray, u: np.ndarray, ok: np.ndarray, cos_half: float, refine_iterations: int) -> np.ndarray:
-    """One UAV's axis holding most of the ``ok`` targets (the search of :func:`boresight_max_coverage`).
+def _aim_one(
+    centroid_dir: np.ndarray, u: np.ndarray, ok: np.ndarray, cos_half: float, refine_iterations: int,
+    weight: np.ndarray, n: int,
+) -> np.ndarray:
+    """One UAV's axis holding the most weight of the ``ok`` points (the search of :func:`boresight_max_coverage`).
 
-    ``centroid_dir`` (3,), ``u`` (n, 3) unit directions to the targets, ``ok`` (n,) bool.
+    ``centroid_dir`` (3,), ``u`` (m, 3) unit directions to the points, ``ok`` (m,) bool, ``weight`` (m,);
+    the first ``n`` points are the targets, whose directions are the candidate axes.
     """
-    cands = np.concatenate([centroid_dir[None, :], u], axis=0)
+    cands = np.concatenate([centroid_dir[None, :], u[:n]], axis=0)
     zero = np.linalg.norm(cands, axis=1) == 0
     cands[zero] = [0.0, 0.0, -1.0]
     held = (cands @ u.T >= cos_half) & ok[None, :]
-    counts = held.sum(axis=1)
+    counts = held @ weight
     pick = int(counts.argmax())
-    axis, count = cands[pick], int(counts[pick])
+    axis, count = cands[pick], float(counts[pick])
     for _ in range(refine_iterations):
         inside = (u @ axis >= cos_half) & ok
-        mean = inside.astype(float) @ u
+        mean = (inside * weight) @ u
         norm = float(np.linalg.norm(mean))
         if norm == 0:
             break
         new = mean / norm
-        new_count = int(((u @ new >= cos_half) & ok).sum())
+        new_count = float(((u @ new >= cos_half) & ok) @ weight)
         if new_count >= count:
             axis, count = new, new_count
     return axis
@@ -380,26 +407,26 @@ def _aim_one(centroid_dir: np.ndarray, u: np.ndarray, ok: np.ndarray, cos_half: 
 
 def _joint_coverage(
     centroid_dir: np.ndarray, unit: np.ndarray, usable: np.ndarray, cos_half: float, refine_iterations: int,
-    *, start: np.ndarray,
+    *, start: np.ndarray, weight: np.ndarray, n: int,
 ) -> np.ndarray:
     """Greedy aiming, or the independent ``start`` axes when their union is larger, then one round
-    of coordinate ascent on the number of targets in the union of the cones (never below ``start``'s)."""
+    of coordinate ascent on the weight of the points in the union of the cones (never below ``start``'s)."""
     a = len(centroid_dir)
     axes = np.empty((a, 3))
-    held = np.zeros(usable.shape, dtype=bool)  # (a, n): in UAV i's cone and usable from it
+    held = np.zeros(usable.shape, dtype=bool)  # (a, m): in UAV i's cone and usable from it
     for i in range(a):
         ok = usable[i] & ~held.any(axis=0)
-        axes[i] = _aim_one(centroid_dir[i], unit[i], ok, cos_half, refine_iterations)
+        axes[i] = _aim_one(centroid_dir[i], unit[i], ok, cos_half, refine_iterations, weight, n)
         held[i] = (unit[i] @ axes[i] >= cos_half) & usable[i]
-    union = int(held.any(axis=0).sum())
-    held0 = (np.einsum("ank,ak->an", unit, start) >= cos_half) & usable
-    if int(held0.any(axis=0).sum()) > union:
-        axes, held, union = start.copy(), held0, int(held0.any(axis=0).sum())
+    union = float(held.any(axis=0) @ weight)
+    held0 = (np.einsum("amk,ak->am", unit, start) >= cos_half) & usable
+    if float(held0.any(axis=0) @ weight) > union:
+        axes, held, union = start.copy(), held0, float(held0.any(axis=0) @ weight)
     for i in range(a):
         others = np.delete(held, i, axis=0).any(axis=0)
-        axis = _aim_one(centroid_dir[i], unit[i], usable[i] & ~others, cos_half, refine_iterations)
+        axis = _aim_one(centroid_dir[i], unit[i], usable[i] & ~others, cos_half, refine_iterations, weight, n)
         mine = (unit[i] @ axis >= cos_half) & usable[i]
-        new_union = int((mine | others).sum())
+        new_union = float((mine | others) @ weight)
         if new_union >= union:
             axes[i], held[i], union = axis, mine, new_union
     return axes

@@ -16,6 +16,7 @@ __all__ = [
     "mesh_problems",
     "random_buildings",
     "sample_free_ground",
+    "search_grid",
     "tall_buildings",
     "triangulate_footprint",
     "uniform_points",
@@ -410,3 +411,30 @@ def tall_buildings(buildings: Sequence[Building], altitude_m: float) -> tuple[in
     tuple of int
     """
     return tuple(i for i, b in enumerate(buildings) if b.height_m >= altitude_m)
+
+
+def search_grid(buildings: Sequence[Building], area: Area, spacing_m: float) -> np.ndarray:
+    """Points ``spacing_m`` apart on the area's free ground (the cameras' search points).
+
+    A square grid centred in the area, without the points inside a footprint.
+
+    Parameters
+    ----------
+    buildings : sequence of Building
+    area : Area
+    spacing_m : float, m
+
+    Returns
+    -------
+    (p, 2) float, ENU m
+    """
+    if not spacing_m > 0:
+        raise InputError(f"search spacing {spacing_m!r} m must be positive")
+
+    def axis(lo: float, hi: float) -> np.ndarray:
+        k = int((hi - lo) // spacing_m)
+        return 0.5 * (lo + hi) + spacing_m * (np.arange(k + 1) - 0.5 * k)
+
+    gx, gy = np.meshgrid(axis(area.x_min_m, area.x_max_m), axis(area.y_min_m, area.y_max_m), indexing="xy")
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    return pts[FreeGround(buildings).outside(pts)]

@@ -16,7 +16,7 @@ __all__ = ["Clock", "PlanningContext", "build_plan", "previous_targets"]
 import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from ..model import Airframe, AssignmentResult, Grouping, Plan, SeparationReport
 from ..scenario import Scenario
 from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles, fence_contains
-from .city import buildings_containing, tall_buildings
+from .city import buildings_containing, search_grid, tall_buildings
 from .grouping import group_targets
 from .layout import NO_TARGETS_GROUP, SHARED_GROUP, FleetLayout, choose_layout, circle_name, group_label
 from .loiter import Keepout, LoiterCircle, circle_visibility, loiter_flight_area, mean_slant_range, plan_circles
@@ -50,16 +50,25 @@ class PlanningContext:
     ----------
     los : LineOfSight
         The city's line-of-sight engine (building it takes tens of ms).
+    search_xy : (p, 2) float, ENU m
+        The cameras' search points (:func:`~gcs_planner.planning.city.search_grid`
+        at ``camera.search_spacing_m``; empty when ``camera.search_weight`` is 0).
     """
 
     los: LineOfSight
+    search_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @staticmethod
     def from_scenario(scenario: Scenario) -> PlanningContext:
+        cam = scenario.camera
+        search = (search_grid(scenario.buildings, scenario.area, cam.search_spacing_m) if cam.search_weight > 0
+                  else np.zeros((0, 2)))
+        search.setflags(write=False)
         return PlanningContext(
             los=LineOfSight.from_buildings(
                 scenario.buildings, mesh=scenario.city_mesh, backend=scenario.line_of_sight_backend
-            )
+            ),
+            search_xy=search,
         )
 
 

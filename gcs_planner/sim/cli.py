@@ -3,7 +3,8 @@
     gcs-planner montecarlo [CONFIG] --maps 100 --minutes 10 --seed 1 [--workers N]
                            [--scheduler tcp://HOST:8786] [--out DIR] [--quiet]
                            [--guidance mission|tree] [--buildings N] [--fov DEG]
-                           [--gimbal slew|ideal]
+                           [--gimbal slew|ideal] [--evasion-trigger none|nadir|camera]
+                           [--sensor legacy|radar]
 
 Writes (``DIR`` defaults to ``./montecarlo-out``) ``DIR/summary.json``, ``DIR/figure8.png`` and ``DIR/maps/map-NNN.{npz,json}``
 (plus ``.png`` snapshots of the first maps).
@@ -64,9 +65,14 @@ def add_montecarlo_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--gimbal", choices=("slew", "ideal"), default=None,
                    help="judge with the boresight the commanded gimbal reaches (slew) or the pointing's choice at once "
                    "(ideal); default: the config's camera.gimbal.model (slew)")
-    p.add_argument("--evasion-trigger", choices=("nadir", "camera"), default=None,
-                   help="what makes evasive targets flee: the cameras as pointed (camera) or cameras looking straight "
-                   "down (nadir); default: the config's sitl.targets.evasion_trigger (camera)")
+    p.add_argument("--evasion-trigger", choices=("none", "nadir", "camera"), default=None,
+                   help="what makes evasive targets flee: the cameras as pointed (camera), cameras looking straight "
+                   "down (nadir), or nothing (none: sitl.targets.evasion none, the targets only wander); default: "
+                   "the config's sitl.targets (evasion hide, evasion_trigger camera)")
+    p.add_argument("--sensor", choices=("legacy", "radar"), default=None,
+                   help="the GMTI sensor the tracker reads: the stand-off radar (radar) or the legacy sensor with ids "
+                   "and full velocities that sees through buildings (legacy); default: the config's sitl.gmti.model "
+                   "(radar)")
     p.add_argument("--snapshots", type=bounded_int(0), default=3, help="maps with a PNG snapshot (default 3)")
     return p
 
@@ -76,7 +82,16 @@ def montecarlo_settings(args: argparse.Namespace, scenario: Scenario, runtime: R
     count = args.buildings
     if count is None:
         count = sum(1 for b in scenario.buildings if b.name.startswith("random[")) or RandomCitySpec().count
-    trigger = args.evasion_trigger or runtime.sitl.targets.evasion_trigger
+    sitl = runtime.sitl
+    trigger = getattr(args, "evasion_trigger", None) or sitl.targets.evasion_trigger
+    if trigger == "none":  # the targets only wander; the trigger recorded is the config's, unused
+        sitl = replace(sitl, targets=replace(sitl.targets, evasion="none"))
+        trigger = sitl.targets.evasion_trigger
+    elif getattr(args, "evasion_trigger", None) is not None and sitl.targets.evasion == "none":
+        sitl = replace(sitl, targets=replace(sitl.targets, evasion="hide"))  # a trigger asked for: the targets evade
+    sensor = getattr(args, "sensor", None)
+    if sensor is not None:
+        sitl = replace(sitl, gmti=replace(sitl.gmti, model=sensor))
     return MonteCarloSettings(
         maps=args.maps,
         minutes=args.minutes,
@@ -86,7 +101,7 @@ def montecarlo_settings(args: argparse.Namespace, scenario: Scenario, runtime: R
         targets_inside=len(scenario.targets) or MonteCarloSettings().targets_inside,
         evasion_trigger=trigger,
         snapshots=args.snapshots,
-        sitl=runtime.sitl,  # the run's trigger is evasion_trigger above (run_map puts it into the world's settings)
+        sitl=sitl,  # the run's trigger is evasion_trigger above (run_map puts it into the world's settings)
         circle_tolerance_m=runtime.daemon.circle_tolerance_m,
         tracker=runtime.tracks.tracker,
     )
@@ -162,8 +177,10 @@ def run_to_directory(
     doc = summary_document(summary, results, config=_config_record(config_path, scenario, settings), wall_s=wall,
                            extra={"guidance": settings.guidance, "stages": list(STAGES)})
     write_summary(out, doc)
+    evasion = "no evasion" if settings.sitl.targets.evasion == "none" else f"evasion {settings.evasion_trigger}"
     plot_figure8(summary, out / "figure8.png", title=f"{len(results)} maps, guidance {settings.guidance}, "
-                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg, gimbal {scenario.camera.gimbal.model}")
+                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg, gimbal {scenario.camera.gimbal.model},\n"
+                 f"{evasion}, {settings.sitl.gmti.model} GMTI sensor, tracker")
     return doc
 
 

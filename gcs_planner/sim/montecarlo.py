@@ -346,7 +346,8 @@ def _point_cameras(
         members = task.members if task is not None else ()
         groups.append(det_xy[np.isin(det_ids, members)] if len(members) else np.zeros((0, 2)))
     return point_cameras(
-        uav, scenario.camera, los=ctx.los, area=scenario.area, picture_xy=det_xy, aims_xy=aims, groups_xy=groups
+        uav, scenario.camera, los=ctx.los, area=scenario.area, picture_xy=det_xy, aims_xy=aims, groups_xy=groups,
+        search_xy=ctx.search_xy,
     )
 
 

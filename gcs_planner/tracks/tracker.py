@@ -280,6 +280,14 @@ class MultiTargetTracker:
         if self.dwells:
             x, p = _predict(x, p, np.full(len(x), t - self._t_last), self.settings.process_noise_m2_s3)
         pos, vel = x[:, :2].copy(), x[:, 2:].copy()
+        since = t - self._t_update[keep]
+        horizon = self.settings.coast_predict_s
+        if horizon is not None:
+            # a coasting track is reported predicted on its last velocity for at most ``coast_predict_s`` after its
+            # last detection, then where it had got to, still: the constant-velocity mean is linear in time
+            held = since > horizon
+            pos[held] -= vel[held] * (since[held] - horizon)[:, None]
+            vel[held] = 0.0
         for a in (pos, vel, p):
             a.setflags(write=False)
         return TrackEstimates(
@@ -289,7 +297,7 @@ class MultiTargetTracker:
             velocities_m_s=vel,
             covariances=p,
             coasting=self._t_update[keep] < self._t_last,
-            since_update_s=t - self._t_update[keep],
+            since_update_s=since,
         )
 
     def tracks(self, now_s: float) -> Tracks:
