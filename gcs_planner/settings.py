@@ -127,6 +127,11 @@ class LoiterSettings:
     shared_hysteresis : float
         A re-plan keeps the previous shared circle while its ``F`` is within
         this of the best candidate's.
+    shared_ground_weight : float
+        The shared circle's search maximises ``(1 - w) F + w G``, ``G`` the
+        share of the area's free ground in some vehicle's line of sight
+        (:func:`~gcs_planner.planning.layout.ground_cover`): fewer places
+        for evasive targets to hide; 0 maximises ``F`` alone.
     phase_keeping : bool
         Space the vehicles sharing a circle evenly while they loiter, with
         airspeed demands (:mod:`gcs_planner.planning.phasing`).
@@ -161,6 +166,7 @@ class LoiterSettings:
     shared_radius_step_m: float = 40.0
     shared_center_step_m: float = 60.0
     shared_hysteresis: float = 0.05
+    shared_ground_weight: float = 0.0
     phase_keeping: bool = True
     phase_gain_1_s: float = 0.03
     phase_deadband_deg: float = 5.0
@@ -183,6 +189,8 @@ class LoiterSettings:
             raise InputError(f"loiter phase_gain_1_s must be a non-negative number, got {self.phase_gain_1_s!r}")
         if not (np.isfinite(self.phase_deadband_deg) and 0 <= self.phase_deadband_deg <= 180):
             raise InputError(f"loiter phase_deadband_deg must be in [0, 180], got {self.phase_deadband_deg!r}")
+        if not (np.isfinite(self.shared_ground_weight) and 0 <= self.shared_ground_weight <= 1):
+            raise InputError(f"loiter shared_ground_weight must be in [0, 1], got {self.shared_ground_weight!r}")
         if not (np.isfinite(self.shared_hysteresis) and 0 <= self.shared_hysteresis <= 1):
             raise InputError(f"loiter shared_hysteresis must be in [0, 1], got {self.shared_hysteresis!r}")
         if self.flight_margin_m is not None and not (np.isfinite(self.flight_margin_m) and self.flight_margin_m >= 0):

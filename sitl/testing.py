@@ -12,12 +12,12 @@ These are test and benchmark helpers, not the daemon's mission client.
 
 from __future__ import annotations
 
-__all__ = ["LockstepGcs", "MemoryFeed", "SimThread", "VerifiedUpload", "loiter_mission", "upload_verified"]
+__all__ = ["LockstepGcs", "MemoryFeed", "SimThread", "VerifiedUpload", "legacy_sensor", "loiter_mission", "upload_verified"]
 
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.mavlink.link import Link, MavMessage
@@ -36,6 +36,7 @@ from gcs_planner.model import Origin
 from gcs_planner.tracks.feed import TrackSource
 
 from . import sim as _sim
+from .settings import SitlSettings
 from .gmti import encode_records
 from .sim import Simulation
 
@@ -270,3 +271,9 @@ class MemoryFeed(TrackSource):
     def poll(self, now_s: float) -> list[tuple[bytes, str]]:
         out, self.lines = self.lines, []
         return out
+
+
+def legacy_sensor(settings: SitlSettings) -> SitlSettings:
+    """``settings`` with the legacy GMTI sensor (a scan a second with ids, stopped targets seen): for tests of
+    planning and flight that want the whole picture from the first seconds, not the radar's (the default)."""
+    return replace(settings, gmti=replace(settings.gmti, model="legacy"))

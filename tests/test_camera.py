@@ -164,5 +164,6 @@ def test_point_cameras_passes_the_search_points_with_the_camera_weight(city) -> 
     want = boresight_max_coverage(uav, tgt[inside], cam, los=los, joint=True,
                                   search_xyz=np.column_stack([search, np.zeros(len(search))]), search_weight=0.02)
     assert np.array_equal(bore, want)
-    off = point_cameras(uav, CAMERA, los=los, area=AREA, picture_xy=tgt[:, :2], aims_xy=aims, search_xy=search)
-    assert np.array_equal(off, boresight_max_coverage(uav, tgt[inside], CAMERA, los=los, joint=True))
+    no_search = Camera(fov_deg=90.0, range_max_m=400.0, search_weight=0.0)
+    off = point_cameras(uav, no_search, los=los, area=AREA, picture_xy=tgt[:, :2], aims_xy=aims, search_xy=search)
+    assert np.array_equal(off, boresight_max_coverage(uav, tgt[inside], no_search, los=los, joint=True))

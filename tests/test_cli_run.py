@@ -44,7 +44,11 @@ def test_short_form_against_gcs_sitl_then_sigterm(tmp_path: Path) -> None:
     reader.start()
     try:
         end = time.monotonic() + 90
-        while time.monotonic() < end and sum('"event": "upload", "sysid"' in ln and '"ok": true' in ln for ln in list(lines)) < 3:
+        # the radar's first tracks confirm after three dwells (15 s of the SITL's time): the first plan has no targets
+        while time.monotonic() < end and not (
+            sum('"event": "upload", "sysid"' in ln and '"ok": true' in ln for ln in list(lines)) >= 3
+            and any('"event": "plan"' in ln and '"groups": 3' in ln for ln in list(lines))
+        ):
             time.sleep(0.2)
         gcs.send_signal(signal.SIGTERM)
         gcs.wait(timeout=20)

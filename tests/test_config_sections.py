@@ -50,6 +50,7 @@ FULL["planner"].update({
     "seed": 4, "preset": "default", "line_of_sight": "numpy",
     "grouping": {"refine": False, "tolerance": 2e-5, "refined_tolerance": 3e-2, "max_iterations": 100, "dense_max": 10},
     "loiter": {"samples": 40, "method": "paper", "flight_margin_m": 50, "direction": "cw", "report_paper": False,
+               "shared_ground_weight": 0.25,
                "layout": "groups", "shared_radius_max_m": 500, "shared_radius_step_m": 30, "shared_center_step_m": 50,
                "shared_hysteresis": 0.1, "phase_keeping": False, "phase_gain_1_s": 0.05, "phase_deadband_deg": 7},
     "transition": {"method": "tree", "speed_m_s": 24, "sample_period_s": 0.5, "on_circle_tolerance_m": 3,

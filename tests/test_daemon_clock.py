@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 import socket
 import threading
 import time
@@ -98,7 +99,9 @@ def test_feed_clock_keeps_the_tracks_true_against_a_sitl_at_10x() -> None:
     speedup = 10.0
     config = load_config("configs/paper.yaml")
     scenario = config.scenario
-    sim = Simulation(scenario, config.runtime.sitl, world=True, speedup=speedup)
+    # the legacy sensor: a scan a second with ids, the feed of the track table this test replaced (issue 16)
+    sitl = replace(config.runtime.sitl, gmti=replace(config.runtime.sitl.gmti, model="legacy"))
+    sim = Simulation(scenario, sitl, world=True, speedup=speedup)
     mav, feed, control_feed = _free_port(), _free_port(), _free_port()
     open_endpoints(sim, listens=[f"udpin:127.0.0.1:{mav}"], layout="shared")
     sim.add_feed(open_feed(f"udp:127.0.0.1:{feed}"))

@@ -36,7 +36,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
          sim: Simulation | None = None, feed: MemoryFeed | None = None, regroup_period_s: float = 60.0,
          layout: str | None = None, record: MissionRecord | None = None, shared_hysteresis: float | None = None,
-         clearance_m: float | None = None):
+         clearance_m: float | None = None, sensor: str = "legacy"):
+    """The daemon and the built-in SITL in lock-step.  ``sensor``: the SITL's GMTI sensor; these tests are about
+    planning, uploads and flight, so by default the legacy sensor's scan a second with ids (the whole picture
+    from the first seconds); ``test_the_radar_feed_plans_and_flies_the_fleet`` flies the default radar."""
     config = load_config(ROOT / "configs" / "paper.yaml")
     base = config.scenario
     loiter = base.planner.loiter if layout is None else replace(base.planner.loiter, layout=layout)
@@ -47,14 +50,15 @@ def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = 
         planner = replace(planner, clearance_m=clearance_m)
     scenario = replace(base, planner=planner)
     if sim is None:
-        sim = Simulation(scenario, replace(config.runtime.sitl, start=start), world=True)
+        sitl = config.runtime.sitl
+        sim = Simulation(scenario, replace(sitl, start=start, gmti=replace(sitl.gmti, model=sensor)), world=True)
         feed = MemoryFeed()
         sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
     writer = TlogWriter(tlog, lambda: 1.7e9 + sim.now_s) if tlog else None
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0, tlog=writer)
-    ingest = TrackIngest(scenario.origin, MultiTargetTracker())
+    ingest = TrackIngest(scenario.origin, MultiTargetTracker(config.runtime.tracks.tracker))  # as the daemon builds it
     opts = options or DaemonOptions(takeoff=takeoff)
     daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
                     record=record)
@@ -92,6 +96,26 @@ def test_plans_uploads_and_flies_every_aircraft(flown) -> None:
     # the planner saw the GMTI feed, never ground truth: track ids are the sensor's
     assert daemon.ingest.stats.detections > 1000 and daemon.ingest.stats.malformed == 0
     assert 150 < daemon.track_count() < 300
+
+
+@pytest.mark.slow
+def test_the_radar_feed_plans_and_flies_the_fleet() -> None:
+    """The default sensor, the stand-off radar (dwells every 5 s, no ids, no stopped targets), through the
+    tracker: the daemon plans from its tracks, uploads, verifies and flies every aircraft onto its circle."""
+    scenario, sim, daemon, _, _ = _rig(regroup_period_s=1000.0, sensor="radar")
+    assert sim.settings.gmti.model == "radar"
+    _run(sim, daemon, 180.0)  # the first tracks confirm after three dwells; re-plans follow the track count
+    truth = sim.truth()
+    for i, sysid in enumerate(truth.sysids.tolist()):
+        rec = daemon.fleet.vehicles[sysid]
+        assert rec.last_upload.startswith("ok") and "verified" in rec.last_upload
+        assert truth.modes[i] == "AUTO"
+        cx, cy, r, *_ = rec.circle
+        assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
+    s = daemon.ingest.stats
+    assert s.dwells >= 34 and s.detections > 1500 and s.malformed == 0  # a dwell every 5 s
+    ids = daemon.tracker.estimates(sim.now_s).ids
+    assert 20 < len(ids) < 300 and (ids >= daemon.tracker.settings.id_base).all()  # the tracker's own ids: the radar has none
 
 
 def test_tlog_replays_with_pymavlink(flown) -> None:

@@ -131,7 +131,8 @@ def test_radar_keys_reach_the_settings(tmp_path: Path) -> None:
     cfg = load_config(_config(tmp_path, {"model": "radar", "revisit_s": 2, "orbit": "circle", "mdv_m_s": 2.5}))
     g = cfg.runtime.sitl.gmti
     assert (g.model, g.revisit_s, g.orbit, g.mdv_m_s, g.scan_period_s) == ("radar", 2.0, "circle", 2.5, 2.0)
-    assert load_config(_config(tmp_path, {})).runtime.sitl.gmti.model == "legacy"  # the default stays legacy
+    assert load_config(_config(tmp_path, {})).runtime.sitl.gmti.model == "radar"  # the default sensor (issue 16)
+    assert load_config(_config(tmp_path, {"model": "legacy"})).runtime.sitl.gmti.model == "legacy"
 
 
 @pytest.mark.parametrize(

@@ -15,11 +15,12 @@ from gcs_planner.config.loader import load_scenario, scenario_from_mapping
 from gcs_planner.errors import InputError
 from gcs_planner.mav_enums import MAV_CMD_NAV_LOITER_UNLIM
 from gcs_planner.model import Airframe, Area, Building, Camera
-from gcs_planner.planning.city import random_buildings, sample_free_ground
+from gcs_planner.planning.city import random_buildings, sample_free_ground, search_grid
 from gcs_planner.planning.geofence import fence_contains
 from gcs_planner.planning.layout import (
     SHARED_GROUP,
     choose_layout,
+    ground_cover,
     groups_visibility,
     shared_circle,
     shared_visibility,
@@ -110,6 +111,45 @@ def test_shared_circle_invariants(city) -> None:
     assert c.visibility == pytest.approx(again, abs=1e-12)
     assert c.visibility >= c.visibility_centroid - 1e-12  # never below the minimum-radius circle on the centroid
     assert shared_circle(targets, 3, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT, settings=s) == c
+
+
+def test_ground_cover_is_the_line_of_sight_from_evenly_spaced_vehicles(city) -> None:
+    buildings, los, _ = city
+    ground = search_grid(buildings, AREA, 50.0)
+    pts = np.column_stack([ground, np.zeros(len(ground))])
+    k, n, center, radius = 12, 3, (250.0, 350.0), 300.0
+    seen = np.zeros((k, len(ground)), bool)
+    for step in range(k):  # brute force: each vehicle, each phase, each point, by the segment test
+        ang = 2 * np.pi * (step + np.arange(n) * k / n) / k
+        uav = np.column_stack([center[0] + radius * np.cos(ang), center[1] + radius * np.sin(ang), np.full(n, 100.0)])
+        for u in uav:
+            near = np.linalg.norm(pts - u, axis=1) <= CAMERA.range_max_m
+            seen[step] |= near & ~los.blocked(np.broadcast_to(u, pts.shape), pts)
+    g = ground_cover(np.array([center]), np.array([radius]), ground, n, los=los, altitude_m=100.0,
+                     range_m=CAMERA.range_max_m, samples=k)
+    assert g[0] == pytest.approx(seen.mean(), abs=1e-12)
+    assert 0.5 < g[0] < 1.0  # the city hides some of its ground
+    far = ground_cover(np.array([center]), np.array([radius]), ground, n, los=los, altitude_m=100.0, range_m=1.0, samples=k)
+    assert far[0] == 0.0
+
+
+def test_shared_circle_with_ground_cover_reports_its_f_and_sees_more_ground(city) -> None:
+    buildings, los, targets = city
+    ground = search_grid(buildings, AREA, 25.0)
+    plain_s, cover_s = LoiterSettings(), LoiterSettings(shared_ground_weight=0.6)
+    kw = dict(los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=FLIGHT)
+    plain = shared_circle(targets, 3, **kw, settings=plain_s)
+    assert shared_circle(targets, 3, **kw, settings=plain_s, ground_m=ground) == plain  # weight 0: the ground is unused
+    cover = shared_circle(targets, 3, **kw, settings=cover_s, ground_m=ground)
+    f = shared_visibility(np.array([cover.center_m]), np.array([cover.radius_m]), targets, 3, los=los, altitude_m=100.0,
+                          camera=CAMERA, samples=cover_s.shared_samples, aim_m=cover.aim_m)[0]
+    assert cover.visibility == pytest.approx(f, abs=1e-12)  # the visibility is F, whatever was maximised
+    g = [ground_cover(np.array([c.center_m]), np.array([c.radius_m]), ground, 3, los=los, altitude_m=100.0,
+                      range_m=CAMERA.range_max_m)[0] for c in (plain, cover)]
+    assert g[1] >= g[0] - 1e-12
+    blend = [0.4 * c.visibility + 0.6 * gg for c, gg in zip((plain, cover), g)]
+    assert blend[1] >= blend[0] - 0.01  # the search's objective, up to the screening's subsampling
+    assert shared_circle(targets, 3, **kw, settings=cover_s, ground_m=ground) == cover  # deterministic
 
 
 @settings(max_examples=15, deadline=None)

@@ -318,7 +318,7 @@ def flown_mixed(tmp_path_factory: pytest.TempPathFactory):
     from gcs_planner.tracks.feed import TrackIngest
     from gcs_planner.tracks.tracker import MultiTargetTracker
     from sitl.sim import Simulation
-    from sitl.testing import MemoryFeed
+    from sitl.testing import MemoryFeed, legacy_sensor
 
     path = tmp_path_factory.mktemp("mixed") / "mixed.yaml"
     doc = _mixed_doc()
@@ -326,7 +326,7 @@ def flown_mixed(tmp_path_factory: pytest.TempPathFactory):
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     config = load_config(path)
     scenario = config.scenario
-    sim = Simulation(scenario, config.runtime.sitl, world=True)
+    sim = Simulation(scenario, legacy_sensor(config.runtime.sitl), world=True)  # the picture from the first seconds
     feed = MemoryFeed()
     sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)

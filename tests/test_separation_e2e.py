@@ -33,7 +33,7 @@ from gcs_planner.planning.pipeline import Plan
 from gcs_planner.tracks.feed import TrackIngest
 from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
-from sitl.testing import MemoryFeed
+from sitl.testing import MemoryFeed, legacy_sensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_daemon_lockstep import _rig  # noqa: E402  the paper's rig, shared with the lock-step tests
@@ -201,7 +201,7 @@ def _head_on(offset_m: float, *, alt2_m: float | None = None):
     doc["planner"].update(groups=2, regroup_period_s=1000)
     config = config_from_mapping(doc)
     scenario = config.scenario
-    sim = Simulation(scenario, replace(config.runtime.sitl, start="airborne"), world=True)
+    sim = Simulation(scenario, legacy_sensor(replace(config.runtime.sitl, start="airborne")), world=True)  # stopped targets: seen
     feed = MemoryFeed()
     sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)

@@ -26,7 +26,7 @@ from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.tracks.feed import TrackIngest
 from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
-from sitl.testing import LockstepGcs, MemoryFeed, loiter_mission
+from sitl.testing import LockstepGcs, MemoryFeed, legacy_sensor, loiter_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 _LOG = "gcs_planner.app.daemon"
@@ -35,7 +35,7 @@ _LOG = "gcs_planner.app.daemon"
 def _rig(*, options: DaemonOptions = DaemonOptions()):
     config = load_config(ROOT / "configs" / "paper.yaml")
     scenario = replace(config.scenario, planner=replace(config.scenario.planner, regroup_period_s=60.0))
-    sim = Simulation(scenario, replace(config.runtime.sitl, start="airborne"), world=True)
+    sim = Simulation(scenario, legacy_sensor(replace(config.runtime.sitl, start="airborne")), world=True)
     feed = MemoryFeed()
     sim.add_feed(feed)
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)

@@ -114,7 +114,8 @@ def test_feed_records_over_udp_are_whole_json_lines(scenario):
 
 
 def test_truth_maps_track_ids_to_targets(scenario):
-    sim = Simulation(scenario, SitlSettings(gmti=GmtiSettings(pd=1.0, clutter_per_scan=0.0)), world=True, los=_never_blocked)
+    sim = Simulation(scenario, SitlSettings(gmti=GmtiSettings(model="legacy", pd=1.0, clutter_per_scan=0.0)), world=True,
+                     los=_never_blocked)  # the legacy sensor hands out track ids
     sim.add_feed(type("Null", (), {"publish": lambda self, r: None, "close": lambda self: None})())
     sim.advance(1.0)
     t = sim.truth()

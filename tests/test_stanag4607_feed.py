@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from gcs_planner.errors import LinkError
 from gcs_planner.model import Origin
@@ -209,11 +210,16 @@ def _sitl_dwells(config: str, origin: Origin, n: int, speedup: float) -> tuple[l
 
 @pytest.mark.slow
 @pytest.mark.integration
-def test_sitl_emits_stanag4607_that_the_planner_reads() -> None:
+def test_sitl_emits_stanag4607_that_the_planner_reads(tmp_path: Path) -> None:
+    """The legacy sensor's scans as STANAG 4607 dwells (the radar's: the test below)."""
     from gcs_planner.config.loader import load_config
 
-    scenario = load_config("configs/paper.yaml", require_vehicles=True).scenario
-    got, _ = _sitl_dwells("configs/paper.yaml", scenario.origin, 5, 10.0)
+    doc = yaml.safe_load(Path("configs/paper.yaml").read_text())
+    doc["sitl"] = {"gmti": {"model": "legacy"}}
+    config = tmp_path / "legacy.yaml"
+    config.write_text(yaml.safe_dump(doc, sort_keys=False))
+    scenario = load_config(config, require_vehicles=True).scenario
+    got, _ = _sitl_dwells(str(config), scenario.origin, 5, 10.0)
     a = scenario.area
     for d in got:
         assert np.all(d.track_ids == 0)

@@ -326,6 +326,7 @@ _Loiter = _settings(
     shared_radius_step_m=PositiveReal,
     shared_center_step_m=PositiveReal,
     shared_hysteresis=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)],
+    shared_ground_weight=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1)],
     phase_keeping=StrictBool,
     phase_gain_1_s=NonNegReal,
     phase_deadband_deg=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)],

@@ -45,12 +45,22 @@ the targets); the best four on the full ``F``; then a pattern search on
 targets, its end point kept if its full ``F`` is higher.  Circles passing over buildings that reach the flight altitude
 are not candidates.
 
-Pure: arrays and dataclasses in, dataclasses out; no randomness.
+Ground cover (``shared_ground_weight``, issue 16): evasive targets hide where
+no aircraft has a line of sight, so the fewer such places a circle leaves, the
+fewer targets can hide.  With a weight ``w > 0`` and ground points (the
+area's free ground on a grid, :func:`~.city.search_grid`), the search
+maximises ``(1 - w) F + w G``, ``G`` the mean over phases of the fraction of
+the ground points in some vehicle's line of sight within the camera's range
+(any direction below the horizon: the cameras turn); the circle's
+``visibility`` is still its ``F``.
 """
 
 from __future__ import annotations
 
-__all__ = ["NO_TARGETS_GROUP", "SHARED_GROUP", "FleetLayout", "circle_name", "group_label", "choose_layout", "groups_visibility", "shared_circle", "shared_visibility"]
+__all__ = [
+    "NO_TARGETS_GROUP", "SHARED_GROUP", "FleetLayout", "circle_name", "group_label", "choose_layout", "ground_cover",
+    "groups_visibility", "shared_circle", "shared_visibility",
+]
 
 from collections.abc import Sequence
 from dataclasses import replace
@@ -68,6 +78,7 @@ _POLLS = 12  # pattern-search polls on the shared circle
 _SCREEN_TARGETS = 48  # targets (evenly spread over the list) when screening the grid
 _SEARCH_TARGETS = 96  # targets in the pattern search
 _FINALISTS = 4  # screened candidates scored on the full F
+_GROUND_POINTS = 96  # ground points of the cover term G (half of them when screening and in the pattern search)
 
 
 def _ground(targets_m: np.ndarray) -> np.ndarray:
@@ -88,6 +99,72 @@ def _seen(
 def _phases(samples: int, vehicles: int) -> int:
     """Phase samples: a multiple of the number of vehicles, at least ``samples``."""
     return vehicles * max(1, -(-samples // vehicles))
+
+
+def _union_seen(
+    centers: np.ndarray, radii: np.ndarray, tgt: np.ndarray, n_vehicles: int, *, los: LineOfSight, altitude_m: float,
+    camera: Camera, samples: int, aim: np.ndarray | None,
+) -> np.ndarray:
+    """(c, K, m) bool: some of ``n_vehicles`` evenly spaced on each circle sees each ground point at each phase
+    (cameras aimed at ``aim``; None: looking straight down)."""
+    k = _phases(samples, n_vehicles)
+    ang = 2.0 * np.pi * np.arange(k) / k
+    pts = np.empty((len(centers), k, 3))
+    pts[..., 0] = centers[:, :1] + radii[:, None] * np.cos(ang)
+    pts[..., 1] = centers[:, 1:] + radii[:, None] * np.sin(ang)
+    pts[..., 2] = altitude_m
+    flat = pts.reshape(-1, 3)
+    if aim is None:
+        seen = camera_visible(los, flat, None, tgt, camera)
+    else:
+        seen = _seen(flat, np.broadcast_to(aim, (len(flat), 2)), tgt, los, camera)
+    seen = seen.reshape(len(centers), k, len(tgt))
+    union = seen.copy()
+    for i in range(1, n_vehicles):
+        union |= np.roll(seen, i * k // n_vehicles, axis=1)
+    return union
+
+
+def ground_cover(
+    centers_m: np.ndarray,
+    radii_m: np.ndarray,
+    ground_m: np.ndarray,
+    n_vehicles: int,
+    *,
+    los: LineOfSight,
+    altitude_m: float,
+    range_m: float,
+    samples: int = 36,
+) -> np.ndarray:
+    """``G`` of shared circles: the mean over phases of the ground points some vehicle has a line of sight to.
+
+    Parameters
+    ----------
+    centers_m : (c, 2) float, ENU m
+    radii_m : (c,) float, m
+    ground_m : (p, 2) float, ENU m
+        Points on the ground (z = 0); p >= 1.
+    n_vehicles : int
+    los : LineOfSight
+    altitude_m : float, m
+    range_m : float, m
+        Farthest slant range that counts (the camera's).
+    samples : int
+        Phase samples (rounded up to a multiple of ``n_vehicles``).
+
+    Returns
+    -------
+    (c,) float
+        In [0, 1].
+    """
+    if n_vehicles < 1:
+        raise InputError(f"a shared circle needs at least one vehicle, got {n_vehicles}")
+    pts = _ground(ground_m)
+    centers = np.asarray(centers_m, dtype=float).reshape(-1, 2)
+    radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (len(centers),))
+    below = Camera(fov_deg=180.0, range_max_m=float(range_m))  # any direction below the horizon
+    return _union_seen(centers, radii, pts, n_vehicles, los=los, altitude_m=altitude_m, camera=below, samples=samples,
+                       aim=None).mean(axis=(1, 2))
 
 
 def shared_visibility(
@@ -131,18 +208,8 @@ def shared_visibility(
     centers = np.asarray(centers_m, dtype=float).reshape(-1, 2)
     radii = np.broadcast_to(np.asarray(radii_m, dtype=float), (len(centers),))
     aim = tgt[:, :2].mean(axis=0) if aim_m is None else np.asarray(aim_m, dtype=float).reshape(2)
-    k = _phases(samples, n_vehicles)
-    ang = 2.0 * np.pi * np.arange(k) / k
-    pts = np.empty((len(centers), k, 3))
-    pts[..., 0] = centers[:, :1] + radii[:, None] * np.cos(ang)
-    pts[..., 1] = centers[:, 1:] + radii[:, None] * np.sin(ang)
-    pts[..., 2] = altitude_m
-    flat = pts.reshape(-1, 3)
-    seen = _seen(flat, np.broadcast_to(aim, (len(flat), 2)), tgt, los, camera).reshape(len(centers), k, len(tgt))
-    union = seen.copy()
-    for i in range(1, n_vehicles):
-        union |= np.roll(seen, i * k // n_vehicles, axis=1)
-    return union.mean(axis=(1, 2))
+    return _union_seen(centers, radii, tgt, n_vehicles, los=los, altitude_m=altitude_m, camera=camera, samples=samples,
+                       aim=aim).mean(axis=(1, 2))
 
 
 def groups_visibility(
@@ -191,6 +258,7 @@ def shared_circle(
     flight_area: Area,
     settings: LoiterSettings = LoiterSettings(),
     obstacles: Sequence[Building] = (),
+    ground_m: np.ndarray | None = None,
 ) -> LoiterCircle:
     """The shared circle of best ``F`` (grid, then pattern search; module docstring).
 
@@ -209,6 +277,9 @@ def shared_circle(
         ``shared_*`` keys and ``direction``.
     obstacles : sequence of Building
         Buildings the circle must not pass over (those reaching the flight altitude).
+    ground_m : (p, 2) float, ENU m, optional
+        Ground points for the cover term ``G`` (``settings.shared_ground_weight``;
+        at most 96 of them, evenly spread over the list, are used).
 
     Returns
     -------
@@ -238,12 +309,28 @@ def shared_circle(
             ok[sel] = ko.ok(c[sel])
         return ok
 
-    def score(c: np.ndarray, r: np.ndarray, *, phases: int = settings.shared_samples, sub: np.ndarray | None = None) -> np.ndarray:
-        nonlocal evaluations
-        evaluations += len(c)
+    w = float(settings.shared_ground_weight)
+    ground = np.zeros((0, 2)) if ground_m is None or w == 0.0 else np.asarray(ground_m, dtype=float).reshape(-1, 2)
+    if len(ground) > _GROUND_POINTS:
+        ground = ground[np.linspace(0, len(ground) - 1, _GROUND_POINTS).round().astype(np.int64)]
+    if len(ground) == 0:
+        w = 0.0
+
+    def visibility(c: np.ndarray, r: np.ndarray, *, phases: int = settings.shared_samples, sub: np.ndarray | None = None) -> np.ndarray:
         pts = xy if sub is None else xy[sub]
         return shared_visibility(c, r, pts, n_vehicles, los=los, altitude_m=airframe.altitude_m, camera=camera,
                                  samples=phases, aim_m=aim)
+
+    def score(c: np.ndarray, r: np.ndarray, *, phases: int = settings.shared_samples, sub: np.ndarray | None = None) -> np.ndarray:
+        """The search's objective: ``F``, or ``(1 - w) F + w G`` with the ground cover."""
+        nonlocal evaluations
+        evaluations += len(c)
+        f = visibility(c, r, phases=phases, sub=sub)
+        if w == 0.0:
+            return f
+        g = ground_cover(c, r, ground if sub is None else ground[::2], n_vehicles, los=los, altitude_m=airframe.altitude_m,
+                         range_m=camera.range_max_m, samples=phases)
+        return (1.0 - w) * f + w * g
 
     m = len(xy)
     screen = None if m <= _SCREEN_TARGETS else np.linspace(0, m - 1, _SCREEN_TARGETS).round().astype(np.int64)
@@ -296,6 +383,9 @@ def shared_circle(
     if v_centroid > best_v and bool(feasible(c0, np.array([r_min]))[0]):
         best_c, best_r, best_v = c0[0], float(r_min), v_centroid
 
+    if w > 0.0:  # the circle reports its F, the visibility of the targets, whatever the search maximised
+        best_v = float(visibility(best_c[None, :], np.array([best_r]))[0])
+        v_centroid = float(visibility(clamp(aim[None, :]), np.array([r_min]))[0])
     # over the circle's points (where the vehicles are), as for a group's circle; not each target's closest approach
     slant = mean_slant_range(best_c, best_r, airframe.altitude_m, xy, samples=settings.samples)
     return LoiterCircle(
@@ -327,6 +417,7 @@ def choose_layout(
     settings: LoiterSettings = LoiterSettings(),
     obstacles: Sequence[Building] = (),
     previous_shared: LoiterCircle | None = None,
+    ground_m: np.ndarray | None = None,
 ) -> FleetLayout:
     """The fleet's layout: the per-group circles or one shared circle.
 
@@ -345,6 +436,8 @@ def choose_layout(
     previous_shared : LoiterCircle, optional
         The shared circle of the previous plan, kept while within
         ``shared_hysteresis`` of the best.
+    ground_m : (p, 2) float, ENU m, optional
+        Ground points of the shared circle's cover term (:func:`shared_circle`).
 
     Returns
     -------
@@ -355,7 +448,7 @@ def choose_layout(
     if settings.layout == "groups" or n_vehicles < 1 or len(xy) == 0 or not groups:
         return FleetLayout(kind="groups", circles=groups, visibility_groups=None, visibility_shared=None)
     shared = shared_circle(xy, n_vehicles, los=los, airframe=airframe, camera=camera, flight_area=flight_area,
-                           settings=settings, obstacles=obstacles)
+                           settings=settings, obstacles=obstacles, ground_m=ground_m)
     f_groups = None
     if settings.layout == "auto":
         f_groups = groups_visibility(groups[:n_vehicles], xy, los=los, camera=camera, samples=settings.shared_samples)

@@ -52,7 +52,9 @@ class PlanningContext:
         The city's line-of-sight engine (building it takes tens of ms).
     search_xy : (p, 2) float, ENU m
         The cameras' search points (:func:`~gcs_planner.planning.city.search_grid`
-        at ``camera.search_spacing_m``; empty when ``camera.search_weight`` is 0).
+        at ``camera.search_spacing_m``), also the shared circle's ground points;
+        empty when neither ``camera.search_weight`` nor
+        ``planner.loiter.shared_ground_weight`` is above 0.
     """
 
     los: LineOfSight
@@ -61,8 +63,8 @@ class PlanningContext:
     @staticmethod
     def from_scenario(scenario: Scenario) -> PlanningContext:
         cam = scenario.camera
-        search = (search_grid(scenario.buildings, scenario.area, cam.search_spacing_m) if cam.search_weight > 0
-                  else np.zeros((0, 2)))
+        wanted = cam.search_weight > 0 or scenario.planner.loiter.shared_ground_weight > 0
+        search = search_grid(scenario.buildings, scenario.area, cam.search_spacing_m) if wanted else np.zeros((0, 2))
         search.setflags(write=False)
         return PlanningContext(
             los=LineOfSight.from_buildings(
@@ -332,7 +334,7 @@ def _layout(
         circles, xy, n, los=ctx.los, airframe=airframe, camera=scenario.camera,
         flight_area=loiter_flight_area(scenario.area, airframe.turn_radius_min_m, settings), settings=settings,
         obstacles=[scenario.buildings[i] for i in tall_buildings(scenario.buildings, airframe.altitude_m)],
-        previous_shared=prev,
+        previous_shared=prev, ground_m=ctx.search_xy,
     )
 
 
