@@ -71,6 +71,17 @@ def _run(sim: Simulation, daemon: Daemon, seconds: float) -> None:
         daemon.step()
 
 
+def _assert_flying_their_circles(sim: Simulation, daemon: Daemon) -> None:
+    """Every aircraft's last upload verified, in AUTO, on its circle (within 15% of the radius)."""
+    truth = sim.truth()
+    for i, sysid in enumerate(truth.sysids.tolist()):
+        rec = daemon.fleet.vehicles[sysid]
+        assert rec.last_upload.startswith("ok") and "verified" in rec.last_upload
+        assert truth.modes[i] == "AUTO"
+        cx, cy, r, *_ = rec.circle
+        assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
+
+
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory):
     tlog = tmp_path_factory.mktemp("tlog") / "flight.tlog"
@@ -86,13 +97,7 @@ def flown(tmp_path_factory: pytest.TempPathFactory):
 def test_plans_uploads_and_flies_every_aircraft(flown) -> None:
     scenario, sim, daemon, _, _ = flown
     assert daemon.plans >= 1
-    truth = sim.truth()
-    for i, sysid in enumerate(truth.sysids.tolist()):
-        rec = daemon.fleet.vehicles[sysid]
-        assert rec.last_upload.startswith("ok") and "verified" in rec.last_upload
-        assert truth.modes[i] == "AUTO"
-        cx, cy, r, *_ = rec.circle
-        assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
+    _assert_flying_their_circles(sim, daemon)
     # the planner saw the GMTI feed, never ground truth: track ids are the sensor's
     assert daemon.ingest.stats.detections > 1000 and daemon.ingest.stats.malformed == 0
     assert 150 < daemon.track_count() < 300
@@ -105,13 +110,7 @@ def test_the_radar_feed_plans_and_flies_the_fleet() -> None:
     scenario, sim, daemon, _, _ = _rig(regroup_period_s=1000.0, sensor="radar")
     assert sim.settings.gmti.model == "radar"
     _run(sim, daemon, 180.0)  # the first tracks confirm after three dwells; re-plans follow the track count
-    truth = sim.truth()
-    for i, sysid in enumerate(truth.sysids.tolist()):
-        rec = daemon.fleet.vehicles[sysid]
-        assert rec.last_upload.startswith("ok") and "verified" in rec.last_upload
-        assert truth.modes[i] == "AUTO"
-        cx, cy, r, *_ = rec.circle
-        assert math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) == pytest.approx(r, rel=0.15)
+    _assert_flying_their_circles(sim, daemon)
     s = daemon.ingest.stats
     assert s.dwells >= 34 and s.detections > 1500 and s.malformed == 0  # a dwell every 5 s
     ids = daemon.tracker.estimates(sim.now_s).ids
