@@ -125,14 +125,31 @@ def _doc() -> dict:
     return yaml.safe_load(PAPER.read_text())
 
 
-def test_zero_targets_loiter_over_the_area_centre() -> None:
+def test_zero_targets_loiter_on_the_stand_off_ring_that_sees_the_area() -> None:
+    """Without targets the fleet waits on the shared circle of the area's free ground, a layer each, separated;
+    a preview without vehicles still gets the circle over the area's centre."""
+    from gcs_planner.planning.layout import shared_visibility
+    from gcs_planner.planning.line_of_sight import LineOfSight
+
     doc = _doc()
     doc["targets_random"] = None
     s = scenario_from_mapping(doc, source="test")
     plan = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=lambda: 0.0)
     assert plan.grouping.groups == ()
-    assert len(plan.circles) == 1 and plan.circles[0].center_m == s.area.center_m
+    [idle] = plan.circles
+    assert idle.group == -1 and idle.radius_m >= s.airframe.turn_radius_min_m and idle.visibility == 0.0
+    ctx = PlanningContext.from_scenario(s)
+    los = LineOfSight.from_buildings(s.buildings)
+    f = [shared_visibility(np.array([c]), np.array([r]), ctx.search_xy, 3, los=los, altitude_m=s.airframe.altitude_m,
+                           camera=s.camera, aim_m=idle.aim_m)[0]
+         for c, r in ((idle.center_m, idle.radius_m), (s.area.center_m, s.airframe.turn_radius_min_m))]
+    assert f[0] >= f[1]  # its cameras see at least as much of the ground as from the minimum circle over the centre
     assert len(plan.missions) == 3
+    assert len({round(a, 3) for a in plan.altitudes_m.values()}) == 3  # room for a layer each
+    assert all(p.loss_s == p.initial_loss_s for p in plan.separation.pairs)  # no planned loss beyond the start's
+    assert not any("fly less than" in w for w in plan.warnings)
+    preview = build_plan(s.targets, (), s, rng=np.random.default_rng(0), clock=lambda: 0.0)
+    assert preview.circles[0].center_m == s.area.center_m
     assert {a.group_id for a in plan.assignment.assignments} == {-1}
     out = plan_to_json(plan, s)
     assert any("no targets" in w for w in out["warnings"])

@@ -27,7 +27,7 @@ from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles, fence_contains
 from .city import buildings_containing, search_grid, tall_buildings
 from .grouping import group_targets
-from .layout import NO_TARGETS_GROUP, SHARED_GROUP, FleetLayout, choose_layout, circle_name, group_label
+from .layout import NO_TARGETS_GROUP, SHARED_GROUP, FleetLayout, choose_layout, circle_name, group_label, shared_circle
 from .loiter import Keepout, LoiterCircle, circle_visibility, loiter_flight_area, mean_slant_range, plan_circles
 from .missions import LoiterKey, MissionItem, build_mission
 from .transition import Transition, plan_transition
@@ -52,9 +52,8 @@ class PlanningContext:
         The city's line-of-sight engine (building it takes tens of ms).
     search_xy : (p, 2) float, ENU m
         The cameras' search points (:func:`~gcs_planner.planning.city.search_grid`
-        at ``camera.search_spacing_m``), also the shared circle's ground points;
-        empty when neither ``camera.search_weight`` nor
-        ``planner.loiter.shared_ground_weight`` is above 0.
+        at ``camera.search_spacing_m``), also the shared circle's ground points
+        and the ground the idle circle of a plan without targets is chosen for.
     """
 
     los: LineOfSight
@@ -63,8 +62,7 @@ class PlanningContext:
     @staticmethod
     def from_scenario(scenario: Scenario) -> PlanningContext:
         cam = scenario.camera
-        wanted = cam.search_weight > 0 or scenario.planner.loiter.shared_ground_weight > 0
-        search = search_grid(scenario.buildings, scenario.area, cam.search_spacing_m) if wanted else np.zeros((0, 2))
+        search = search_grid(scenario.buildings, scenario.area, cam.search_spacing_m)
         search.setflags(write=False)
         return PlanningContext(
             los=LineOfSight.from_buildings(
@@ -140,8 +138,6 @@ def build_plan(
             f"planning {len(vehicles)} group(s)"
         )
         n_groups = len(vehicles)
-    if len(planned) == 0:
-        warnings.append("no targets inside the area: every vehicle loiters over the area's centre")
 
     t0 = clock()
     grouping = group_targets(planned.positions_m, n_groups, rng=rng, ids=planned.ids, settings=planner.grouping)
@@ -183,9 +179,16 @@ def build_plan(
             for o in overlaps
         )
     else:
-        circles = (_area_centre_circle(scenario),)
+        idle = _idle_circle(scenario, ctx, vehicles)
+        circles = (idle,)
         overlaps = ()
         layout_kind = "groups"
+        warnings.append(
+            "no targets inside the area: every vehicle loiters on the idle circle "
+            f"(centre {idle.center_m[0]:.0f}, {idle.center_m[1]:.0f} m, radius {idle.radius_m:.0f} m), "
+            "the stand-off circle that sees most of the area's ground"
+            if vehicles else "no targets inside the area: every vehicle loiters over the area's centre"
+        )
     fence = scenario.geofence
     refused: set[int] = set()
     if fence is not None:
@@ -320,6 +323,8 @@ def _layout(
     prev = None
     if previous is not None and previous.layout == "shared":
         prev = next((c for c in previous.circles if c.group == SHARED_GROUP), None)
+    elif previous is not None and len(previous.circles) == 1 and previous.circles[0].group == NO_TARGETS_GROUP:
+        prev = replace(previous.circles[0], group=SHARED_GROUP)  # the idle ring is kept as a shared circle would be
     airframe = scenario.airframe
     widest = max(float((v.airframe or airframe).turn_radius_min_m) for v in vehicles)
     if widest != airframe.turn_radius_min_m:  # a mixed fleet: the shared circle is flown by all, the widest turner too
@@ -475,6 +480,28 @@ def _fence_mission(
     kept = [it for it in items if it.seq not in bad]
     warnings.append(f"vehicle {vehicle_id}: dropped {len(bad)} transition waypoint(s) outside the geofence")
     return tuple(replace(it, seq=i) for i, it in enumerate(kept))
+
+
+def _idle_circle(scenario: Scenario, ctx: PlanningContext, vehicles: Sequence[VehicleState]) -> LoiterCircle:
+    """The circle of a plan without targets: the shared circle (:func:`.layout.shared_circle`) of the area's free
+    ground (the search grid) for the fleet, as if targets stood everywhere, so that the fleet waits where the
+    first tracks are best seen, clear of tall buildings and with room for a layer each; over the area's centre
+    when there is no vehicle or no free ground."""
+    ground = ctx.search_xy
+    if not vehicles or len(ground) == 0:
+        return _area_centre_circle(scenario)
+    airframe = scenario.airframe
+    widest = max(float((v.airframe or airframe).turn_radius_min_m) for v in vehicles)
+    if widest != airframe.turn_radius_min_m:  # a mixed fleet: the widest turner flies it too
+        airframe = replace(airframe, turn_radius_min_m=widest)
+    settings = scenario.planner.loiter
+    ring = shared_circle(
+        ground, len(vehicles), los=ctx.los, airframe=airframe, camera=scenario.camera,
+        flight_area=loiter_flight_area(scenario.area, airframe.turn_radius_min_m, settings), settings=settings,
+        obstacles=[scenario.buildings[i] for i in tall_buildings(scenario.buildings, airframe.altitude_m)],
+    )
+    return replace(ring, group=NO_TARGETS_GROUP, altitude_m=scenario.airframe.altitude_m, visibility=0.0,
+                   visibility_centroid=0.0, mean_slant_range_m=float("nan"), n_targets=0)
 
 
 def _area_centre_circle(scenario: Scenario) -> LoiterCircle:
