@@ -21,14 +21,23 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_figure8(summary: Summary, path: Path, *, title: str = "") -> None:
-    """Mean and 3-sigma lower bound of the visible fraction against time, with the paper's 80% and 50%."""
+def plot_figure8(summary: Summary, path: Path, *, title: str = "", reference: Summary | None = None,
+                 reference_label: str = "paper mode") -> None:
+    """Mean and 3-sigma lower bound of the visible fraction against time, with the paper's 80% and 50%
+    (and, given ``reference``, another run's two curves in grey, e.g. paper mode on the same maps)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 5.2 if reference is not None else 4))
     t_min = summary.t_s / 60.0
-    ax.plot(t_min, 100 * summary.per_second_mean, color="tab:blue", label=f"mean ({100 * summary.mean:.1f}%)")
+    if reference is not None:
+        rt = reference.t_s / 60.0
+        ax.plot(rt, 100 * reference.per_second_mean, color="0.45", lw=1.0,
+                label=f"{reference_label}: mean ({100 * reference.mean:.1f}%)")
+        ax.plot(rt, 100 * reference.per_second_lower_3sigma, color="0.45", lw=1.0, ls=":",
+                label=f"{reference_label}: 3-sigma bound ({100 * reference.lower_3sigma:.1f}%)")
+    who = "" if reference is None else "defaults: "
+    ax.plot(t_min, 100 * summary.per_second_mean, color="tab:blue", label=f"{who}mean ({100 * summary.mean:.1f}%)")
     ax.plot(t_min, 100 * summary.per_second_lower_3sigma, color="tab:red",
-            label=f"3-sigma lower bound ({100 * summary.lower_3sigma:.1f}% overall)")
+            label=f"{who}3-sigma lower bound ({100 * summary.lower_3sigma:.1f}% overall)")
     ax.axhline(80, color="tab:blue", ls="--", lw=0.8, label="paper mean 80%")
     ax.axhline(50, color="tab:red", ls="--", lw=0.8, label="paper 3-sigma bound 50%")
     ax.set_xlabel("time (min)")
@@ -36,7 +45,10 @@ def plot_figure8(summary: Summary, path: Path, *, title: str = "") -> None:
     ax.set_ylim(0, 100)
     ax.set_xlim(t_min[0], t_min[-1])
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    if reference is not None:  # six entries: below the axes, clear of the curves
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8, frameon=False)
+    else:
+        ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title or f"{len(summary.per_map_mean)} maps")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
