@@ -6,7 +6,9 @@ The built-in SITL (3 aircraft, configs/paper.yaml, targets and GMTI on) runs
 as its own process (``gcs-sitl``) at ``--speedup`` times real time: its main
 loop, and so its answer to each mission request, steps every 20 ms / speedup
 of wall time.  Its GMTI feed is slowed to one scan per wall second, as a real
-feed.  The ground station talks to it over real UDP sockets.
+feed.  Its sensor is the legacy one (track ids, every target, so that each
+cycle plans about 200 tracks; the default radar reports fewer).  The ground
+station talks to it over real UDP sockets.
 
 * planning cycle: from the start of a plan (about 200 tracks from the tracker) to
   every aircraft's new mission acknowledged, then to every mission verified by
@@ -53,7 +55,9 @@ def main() -> None:
     parser.add_argument("--speedup", type=float, default=20.0)
     args = parser.parse_args()
     base = yaml.safe_load(Path("configs/paper.yaml").read_text())
-    base["sitl"] = {"gmti": {"rate_hz": 1.0 / args.speedup}}
+    # the legacy sensor (ids, every target) so that each cycle plans about 200 tracks, as the figures always did;
+    # the radar's picture is smaller (stopped and hidden targets are not detected)
+    base["sitl"] = {"gmti": {"model": "legacy", "rate_hz": 1.0 / args.speedup}}
     scratch = Path(tempfile.mkdtemp())
     base["daemon"] = {**base.get("daemon", {}), "mission_record": str(scratch / "missions.json")}  # not the user's record
     cfg = scratch / "bench.yaml"
