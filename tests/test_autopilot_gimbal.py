@@ -35,13 +35,14 @@ _DURATION_S = 6.0  # status records at the start and at the end
 
 
 def _config(path: Path, ap: RunningAutopilot) -> Path:
+    """The aircraft over two targets; no search points, so that the cameras aim at the targets' centre exactly."""
     lat, lon, alt = ap.home
     path.write_text(f"""name: gimbal
 origin: {{lat_deg: {lat}, lon_deg: {lon}, alt_m: {alt - _BELOW_M}}}
 area: {{x_m: [-600, 600], y_m: [-600, 600]}}
 city: {{buildings: []}}
 airframe: {{speed_min_m_s: 15, speed_max_m_s: 28, turn_radius_min_m: 150, altitude_m: 200}}
-camera: {{fov_deg: 60, range_max_m: 800, boresight: max_coverage}}
+camera: {{fov_deg: 60, range_max_m: 800, boresight: max_coverage, search_weight: 0}}
 vehicles:
   - {{id: 1, sysid: {ap.sysid}, position_m: [0, 0], heading_deg: 0, speed_m_s: 22}}
 targets:

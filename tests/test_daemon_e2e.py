@@ -61,6 +61,7 @@ class _Cuttable:
 def flight():
     from sitl.gmti import open_feed
     from sitl.sim import Simulation, run
+    from sitl.testing import legacy_sensor
 
     config = load_config("configs/paper.yaml")
     base = config.scenario
@@ -68,7 +69,9 @@ def flight():
     # last stretch shows the aircraft settled on their circles
     scenario = replace(base, planner=replace(base.planner, regroup_period_s=1000.0))
     runtime = replace(config.runtime, link=LinkSettings(sysid=255, heartbeat_timeout_s=1.0))
-    sim = Simulation(scenario, runtime.sitl, world=True, speedup=SPEEDUP)
+    # the legacy sensor: track-count jumps (events) come in the first seconds, then the picture holds still, so
+    # the aircraft settle; with the radar's smaller, shifting picture every jump moves the circle
+    sim = Simulation(scenario, legacy_sensor(runtime.sitl), world=True, speedup=SPEEDUP)
     ports = [_free_port() for _ in range(3)]
     vehicle_links = []
     for i, port in enumerate(ports):
