@@ -325,10 +325,7 @@ def _layout(
         prev = next((c for c in previous.circles if c.group == SHARED_GROUP), None)
     elif previous is not None and len(previous.circles) == 1 and previous.circles[0].group == NO_TARGETS_GROUP:
         prev = replace(previous.circles[0], group=SHARED_GROUP)  # the idle ring is kept as a shared circle would be
-    airframe = scenario.airframe
-    widest = max(float((v.airframe or airframe).turn_radius_min_m) for v in vehicles)
-    if widest != airframe.turn_radius_min_m:  # a mixed fleet: the shared circle is flown by all, the widest turner too
-        airframe = replace(airframe, turn_radius_min_m=widest)
+    airframe = _fleet_airframe(scenario, vehicles)
     if prev is None and flown_shared is not None:
         e, n_m, radius, direction = flown_shared[:4]
         prev = replace(
@@ -482,6 +479,13 @@ def _fence_mission(
     return tuple(replace(it, seq=i) for i, it in enumerate(kept))
 
 
+def _fleet_airframe(scenario: Scenario, vehicles: Sequence[VehicleState]) -> Airframe:
+    """The airframe a circle flown by the whole fleet is planned for: a mixed fleet's widest turner flies it too."""
+    airframe = scenario.airframe
+    widest = max(float((v.airframe or airframe).turn_radius_min_m) for v in vehicles)
+    return airframe if widest == airframe.turn_radius_min_m else replace(airframe, turn_radius_min_m=widest)
+
+
 def _idle_circle(scenario: Scenario, ctx: PlanningContext, vehicles: Sequence[VehicleState]) -> LoiterCircle:
     """The circle of a plan without targets: the shared circle (:func:`.layout.shared_circle`) of the area's free
     ground (the search grid) for the fleet, as if targets stood everywhere, so that the fleet waits where the
@@ -490,10 +494,7 @@ def _idle_circle(scenario: Scenario, ctx: PlanningContext, vehicles: Sequence[Ve
     ground = ctx.search_xy
     if not vehicles or len(ground) == 0:
         return _area_centre_circle(scenario)
-    airframe = scenario.airframe
-    widest = max(float((v.airframe or airframe).turn_radius_min_m) for v in vehicles)
-    if widest != airframe.turn_radius_min_m:  # a mixed fleet: the widest turner flies it too
-        airframe = replace(airframe, turn_radius_min_m=widest)
+    airframe = _fleet_airframe(scenario, vehicles)
     settings = scenario.planner.loiter
     ring = shared_circle(
         ground, len(vehicles), los=ctx.los, airframe=airframe, camera=scenario.camera,
