@@ -138,7 +138,9 @@ def test_feed_clock_keeps_the_tracks_true_against_a_sitl_at_10x() -> None:
     n_targets = len(sim.truth().target_xy_m)  # inside and around the area
     ours, wall = np.array(sizes).T
     assert daemon.ingest.stats.detections > 5000
-    assert abs(clock() - sim.now_s) < 3.0, "the daemon's clock ran with the simulation, not the wall"
+    # the wall clock would be about 54 s behind after 60 s at 10x; the feed clock lags by the feed's latency,
+    # which a loaded machine stretches to most of a wall second (8.4 s simulated in one CI run)
+    assert abs(clock() - sim.now_s) < 12.0, "the daemon's clock ran with the simulation, not the wall"
     print(f"targets {n_targets}; tracks with the feed clock {ours.min()}-{ours.max()}, with the wall clock {wall.min()}-{wall.max()}")
     assert ours.max() < 1.3 * n_targets, (ours.max(), n_targets)
     # the issue: the track table of the time held 350-530 on the wall clock; the tracker on the wall clock 298-392
