@@ -226,6 +226,11 @@ class Camera:
     many tracked targets the one looking over more ground wins (targets a
     GMTI radar has lost, stopped or hidden, are still there); 0 turns it off.
     The default, 0.02, was chosen on the design seed 777 (README, "Figure 8").
+    ``aim_candidates`` (``max_coverage`` only): the most targets whose
+    directions are tried as a camera's axis; with more targets than this,
+    that many of those the camera can see, evenly spread through the list, are
+    tried (issue 17: the cost is candidates x points per camera, not targets
+    squared).
     """
 
     fov_deg: float
@@ -234,6 +239,7 @@ class Camera:
     gimbal: Gimbal = Gimbal()
     search_weight: float = 0.02
     search_spacing_m: float = 25.0
+    aim_candidates: int = 256
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

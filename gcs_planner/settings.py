@@ -80,9 +80,12 @@ class LoiterSettings:
         None means the circle radius.
     direction : {"ccw", "cw"}
         Direction of flight of every circle.
-    report_paper : bool
+    report_paper : bool or None
         Also run the paper's method when ``method`` is ``optimised``, to report
-        its V and to use its result as a candidate.
+        its V and to use its result as a candidate.  None (the default): only
+        where a person reads the comparison, ``gcs-planner plan``; the daemon,
+        the demo and the Monte Carlo skip it (issue 17: it cost a quarter of
+        the circles' time at 5,000 targets).
     screen_candidates : int
         Points of the seeded jittered grid over the flight area in the
         screening batch (one uniform point per cell).
@@ -106,6 +109,12 @@ class LoiterSettings:
         The pattern search scores every ``local_stride``-th circle point.
     local_finalists : int
         Best points of the pattern search scored on the full V.
+    local_targets : int
+        Most targets the pattern search scores on (a seeded subset, the same
+        for every centre it polls, so that neighbouring centres are compared
+        on common targets); its finalists are scored on every target.  Bounds
+        the search's cost on large groups (issue 17: 500 targets a group at
+        5,000 targets and 10 groups); groups of the paper's size are smaller.
     paper_step_m : float, m
         Step of the paper's method along the escape direction.
     paper_batch : int
@@ -145,7 +154,7 @@ class LoiterSettings:
     method: Literal["optimised", "paper"] = "optimised"
     flight_margin_m: float | None = None
     direction: Literal["ccw", "cw"] = "ccw"
-    report_paper: bool = True
+    report_paper: bool | None = None
     screen_candidates: int = 96
     screen_rings: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
     screen_ring_points: int = 8
@@ -157,6 +166,7 @@ class LoiterSettings:
     local_max_polls: int = 8
     local_stride: int = 3
     local_finalists: int = 2
+    local_targets: int = 200
     paper_step_m: float = 10.0
     paper_batch: int = 2
     paper_max_steps: int = 40
@@ -195,7 +205,8 @@ class LoiterSettings:
             raise InputError(f"loiter shared_hysteresis must be in [0, 1], got {self.shared_hysteresis!r}")
         if self.flight_margin_m is not None and not (np.isfinite(self.flight_margin_m) and self.flight_margin_m >= 0):
             raise InputError(f"loiter flight_margin_m must be a non-negative number, got {self.flight_margin_m!r}")
-        for name in ("screen_stride", "finalists", "paper_batch", "local_max_polls", "screen_targets", "local_stride"):
+        for name in ("screen_stride", "finalists", "paper_batch", "local_max_polls", "screen_targets", "local_stride",
+                     "local_targets"):
             if getattr(self, name) < 1:
                 raise InputError(f"loiter {name} must be at least 1, got {getattr(self, name)}")
         for name in ("paper_step_m", "local_tolerance_m"):
@@ -426,6 +437,10 @@ class PlannerSettings:
     wind_m_s : (east, north) float, m/s
         The wind assumed where an aircraft reports no estimate of its own: the
         velocity of the air mass (the direction it blows TO), ENU.
+    threads : int
+        Worker threads a plan may use (the groups' loiter circles are scored
+        at once, :func:`~gcs_planner.planning.loiter.plan_circles`); the plan
+        does not depend on it.  1: none.
     """
 
     groups: int
@@ -443,6 +458,7 @@ class PlannerSettings:
     clearance_m: float = 30.0
     clearance_lateral_m: float = 30.0
     wind_m_s: tuple[float, float] = (0.0, 0.0)
+    threads: int = 2
 
 
 class SigningKeySpec:

@@ -44,13 +44,14 @@ FULL["airframe"]["altitude_min_m"] = 70
 FULL["camera"]["boresight"] = "centroid"
 FULL["camera"]["search_weight"] = 0.2
 FULL["camera"]["search_spacing_m"] = 30
+FULL["camera"]["aim_candidates"] = 64
 FULL["camera"]["gimbal"] = {"model": "ideal", "pitch_min_deg": -80, "pitch_max_deg": 10, "yaw_min_deg": -170,
                             "yaw_max_deg": 170, "slew_rate_deg_s": 60, "command_rate_hz": 5}
 FULL["planner"].update({
     "seed": 4, "preset": "default", "line_of_sight": "numpy",
     "grouping": {"refine": False, "tolerance": 2e-5, "refined_tolerance": 3e-2, "max_iterations": 100, "dense_max": 10},
     "loiter": {"samples": 40, "method": "paper", "flight_margin_m": 50, "direction": "cw", "report_paper": False,
-               "shared_ground_weight": 0.25,
+               "shared_ground_weight": 0.25, "local_targets": 150,
                "layout": "groups", "shared_radius_max_m": 500, "shared_radius_step_m": 30, "shared_center_step_m": 50,
                "shared_hysteresis": 0.1, "phase_keeping": False, "phase_gain_1_s": 0.05, "phase_deadband_deg": 7},
     "transition": {"method": "tree", "speed_m_s": 24, "sample_period_s": 0.5, "on_circle_tolerance_m": 3,
@@ -67,6 +68,7 @@ FULL["planner"].update({
     "clearance_m": 25,
     "clearance_lateral_m": 20,
     "wind_m_s": [2, -3],
+    "threads": 3,
 })
 FULL["sitl"] = {"start": "ground", "rate_hz": 60, "nav_rate_hz": 20, "initial_mode": "AUTO", "gps_fix_delay_s": 2,
                 "home_above_origin_m": 40, "mission_request_int": True, "loiter_radius_scaling": False, "seed": 5, "wind": {"speed_m_s": 3, "from_heading_deg": 90},

@@ -89,7 +89,8 @@ def test_figure4_optimiser_moves_away_from_the_tall_building(figure4) -> None:
     buildings, tgt = figure4
     los = LineOfSight.from_buildings(buildings)
     fa = Area(x_min_m=-400, x_max_m=400, y_min_m=-400, y_max_m=400)
-    circle = optimise_circle(tgt, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=fa, rng=np.random.default_rng(0))
+    circle = optimise_circle(tgt, los=los, airframe=AIRFRAME, camera=CAMERA, flight_area=fa, rng=np.random.default_rng(0),
+                             settings=LoiterSettings(report_paper=True))
     assert circle.visibility > circle.visibility_centroid + 0.05
     assert circle.center_m[0] > 30.0  # pushed east, away from the building
     assert circle.visibility_paper is not None and circle.visibility_paper >= circle.visibility_centroid
@@ -123,7 +124,7 @@ def test_optimised_circle_invariants(small_city, seed: int, n: int, margin: floa
     buildings, los = small_city
     rng = np.random.default_rng(seed)
     pos = sample_free_ground(buildings, AREA, n, rng=rng)
-    s = replace(FAST, flight_margin_m=margin)
+    s = replace(FAST, flight_margin_m=margin, report_paper=True)
     plan = plan_circles([_group(3, list(range(n)), pos)], pos, los=los, airframe=AIRFRAME, camera=CAMERA, area=AREA, rng=rng, buildings=buildings, settings=s)
     (c,) = plan.circles
     assert c.group == 3 and c.n_targets == n

@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +68,9 @@ class _CliError(GcsPlannerError):
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.config)
+    if scenario.planner.loiter.report_paper is None:  # a plan read by a person compares with the paper's method
+        planner = scenario.planner
+        scenario = replace(scenario, planner=replace(planner, loiter=replace(planner.loiter, report_paper=True)))
     seed = args.seed if args.seed is not None else scenario.planner.seed
     plan = build_plan(
         scenario.targets,

@@ -272,6 +272,7 @@ _Camera = _settings(
     gimbal=_Gimbal,
     search_weight=NonNegReal,
     search_spacing_m=Annotated[float, Field(strict=True, allow_inf_nan=False, ge=5, le=1000)],
+    aim_candidates=Annotated[int, Field(strict=True, ge=1, le=100_000)],
 )
 
 
@@ -320,7 +321,8 @@ _Loiter = _settings(
     method=Literal["optimised", "paper"],
     flight_margin_m=NonNegReal | None,
     direction=Literal["ccw", "cw"],
-    report_paper=StrictBool,
+    report_paper=StrictBool | None,
+    local_targets=Annotated[int, Field(strict=True, ge=1)],
     layout=Literal["auto", "groups", "shared"],
     shared_radius_max_m=PositiveReal,
     shared_radius_step_m=PositiveReal,
@@ -454,6 +456,7 @@ class PlannerModel(_Section):
     clearance_m: NonNegReal = 30.0
     clearance_lateral_m: NonNegReal = 30.0
     wind_m_s: Annotated[Point2, AfterValidator(_wind_vector)] = (0.0, 0.0)
+    threads: Annotated[int, Field(strict=True, ge=1, le=64)] = 2
 
 
 class LinkModel(_Section):
@@ -1093,6 +1096,7 @@ def _planner_settings(p: PlannerModel) -> PlannerSettings:
         clearance_m=p.clearance_m,
         clearance_lateral_m=p.clearance_lateral_m,
         wind_m_s=p.wind_m_s,
+        threads=p.threads,
     )
 
 

@@ -21,6 +21,7 @@ __all__ = [
     "boresight_max_coverage",
     "boresight_towards",
     "camera_visible",
+    "cone_and_range",
     "ground_aim",
     "in_camera_cone",
     "judge_visible",
@@ -141,9 +142,33 @@ def in_camera_cone(
     if boresight is None:
         rng = np.linalg.norm(rel, axis=2)
         return (rng <= camera.range_max_m) & (-rel[:, :, 2] >= rng * cos_half)
+    return cone_and_range(uav_xyz, boresight, targets_xyz, camera)[0]
+
+
+def cone_and_range(
+    uav_xyz: np.ndarray, boresight: np.ndarray, targets_xyz: np.ndarray, camera: Camera
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`in_camera_cone` with a boresight, and the slant ranges it measured on the way.
+
+    Parameters
+    ----------
+    uav_xyz : (a, 3) float, ENU m
+    boresight : (a, 3) float
+        Unit vectors.
+    targets_xyz : (n, 3) float, ENU m
+    camera : Camera
+
+    Returns
+    -------
+    in_cone : (a, n) bool
+    range_m : (a, n) float, m
+        ``|target - uav|`` of every pair (the loiter objective's slant range).
+    """
+    rel = targets_xyz[None, :, :] - uav_xyz[:, None, :]  # (a, n, 3): UAV -> target
+    cos_half = np.cos(np.radians(0.5 * camera.fov_deg))
     rng = np.sqrt(np.einsum("ank,ank->an", rel, rel))
     along = np.einsum("ank,ak->an", rel, boresight)
-    return (rng <= camera.range_max_m) & (along >= rng * cos_half - 1e-9 * np.maximum(rng, 1.0))
+    return (rng <= camera.range_max_m) & (along >= rng * cos_half - 1e-9 * np.maximum(rng, 1.0)), rng
 
 
 def judge_visible(
@@ -284,7 +309,6 @@ def boresight_max_coverage(
     *,
     los: LineOfSight | None = None,
     refine_iterations: int = 2,
-    chunk: int = 64,
     joint: bool = False,
     search_xyz: np.ndarray | None = None,
     search_weight: float = 0.0,
@@ -307,8 +331,6 @@ def boresight_max_coverage(
         When given, targets hidden by buildings are not counted (one batch of
         a * n segments).
     refine_iterations : int
-    chunk : int
-        UAVs handled per block (bounds the (chunk, n + 1, n) work array).
     joint : bool
         Aim the cameras together, to hold as many targets as possible in the
         union of the cones: the UAVs are aimed one after another, each
@@ -350,56 +372,86 @@ def boresight_max_coverage(
             usable[ua, tn] = ~los.blocked(uav[ua], points[tn])
     cos_half = np.cos(np.radians(0.5 * camera.fov_deg)) - 1e-12
     centroid_dir = boresight_towards(uav, tgt.mean(axis=0))
-    best = np.empty_like(uav)
-    for s in range(0, len(uav), chunk):
-        sl = slice(s, s + chunk)
-        u, ok = unit[sl], usable[sl]
-        cands = np.concatenate([centroid_dir[sl, None, :], u[:, :n]], axis=1)  # (c, n + 1, 3): the targets' axes only
-        zero = np.linalg.norm(cands, axis=2) == 0
-        cands[zero] = [0.0, 0.0, -1.0]
-        held = (np.einsum("cjk,cmk->cjm", cands, u) >= cos_half) & ok[:, None, :]
-        pick = (held @ weight).argmax(axis=1)
-        axis = cands[np.arange(len(pick)), pick]
-        count = held[np.arange(len(pick)), pick] @ weight
-        for _ in range(refine_iterations):
-            inside = (np.einsum("ck,cmk->cm", axis, u) >= cos_half) & ok
-            mean = np.einsum("cm,cmk->ck", inside * weight, u)
-            norm = np.linalg.norm(mean, axis=1)
-            new = np.divide(mean, norm[:, None], out=axis.copy(), where=norm[:, None] > 0)
-            new_count = ((np.einsum("ck,cmk->cm", new, u) >= cos_half) & ok) @ weight
-            better = new_count >= count
-            axis[better] = new[better]
-            count = np.where(better, new_count, count)
-        best[sl] = axis
+    w = float(weight[n]) if len(weight) > n else 1.0
+    aims = [_aim_one(centroid_dir[i], unit[i], usable[i], cos_half, refine_iterations, n, w, camera.aim_candidates)
+            for i in range(len(uav))]
+    best = np.array(aims, dtype=float).reshape(-1, 3)
     if joint and len(uav) > 1:
-        return _joint_coverage(centroid_dir, unit, usable, cos_half, refine_iterations, start=best, weight=weight, n=n)
+        return _joint_coverage(centroid_dir, unit, usable, cos_half, refine_iterations, start=best, weight=weight, n=n,
+                               w=w, cap=camera.aim_candidates)
     return best
+
+
+_SCREEN_POINTS = 2048  # above this many usable points, the candidate axes are screened on this many of them
+_SCREEN_FINALISTS = 8  # and the best few of the screen counted on all of them
 
 
 def _aim_one(
     centroid_dir: np.ndarray, u: np.ndarray, ok: np.ndarray, cos_half: float, refine_iterations: int,
-    weight: np.ndarray, n: int,
+    n: int, w: float, cap: int,
 ) -> np.ndarray:
     """One UAV's axis holding the most weight of the ``ok`` points (the search of :func:`boresight_max_coverage`).
 
-    ``centroid_dir`` (3,), ``u`` (m, 3) unit directions to the points, ``ok`` (m,) bool, ``weight`` (m,);
-    the first ``n`` points are the targets, whose directions are the candidate axes.
+    ``centroid_dir`` (3,), ``u`` (m, 3) unit directions to the points, ``ok`` (m,) bool; the first ``n``
+    points are the targets (weight 1), whose directions are the candidate axes (with more than ``cap``
+    targets, ``cap`` of the ``ok`` ones, evenly spread through them), the others search points of weight
+    ``w``.  Up to ``_SCREEN_POINTS`` usable points, every candidate is counted on every point; beyond, on
+    an even subset first, and the best ``_SCREEN_FINALISTS`` on all the usable points (issue 17: the work
+    is then candidates x 2,048 + finalists x points, not targets x points).
     """
-    cands = np.concatenate([centroid_dir[None, :], u[:n]], axis=0)
+    rows = np.arange(n)
+    if n > cap:
+        rows = np.flatnonzero(ok[:n])
+        if len(rows) > cap:
+            rows = rows[np.unique(np.linspace(0, len(rows) - 1, cap).round().astype(np.int64))]
+    cands = np.concatenate([centroid_dir[None, :], u[rows]], axis=0)
     zero = np.linalg.norm(cands, axis=1) == 0
     cands[zero] = [0.0, 0.0, -1.0]
-    held = (cands @ u.T >= cos_half) & ok[None, :]
-    counts = held @ weight
-    pick = int(counts.argmax())
-    axis, count = cands[pick], float(counts[pick])
+    if int(np.count_nonzero(ok)) <= _SCREEN_POINTS:
+        # the exhaustive search, in the arithmetic of the seeded runs before issue 17 (bit for bit)
+        weight = np.where(np.arange(len(u)) < n, 1.0, w)
+        held = (cands @ u.T >= cos_half) & ok[None, :]
+        counts = held @ weight
+        pick = int(counts.argmax())
+        axis, count = cands[pick], float(counts[pick])
+        for _ in range(refine_iterations):
+            inside = (u @ axis >= cos_half) & ok
+            mean = (inside * weight) @ u
+            norm = float(np.linalg.norm(mean))
+            if norm == 0:
+                break
+            new = mean / norm
+            new_count = float(((u @ new >= cos_half) & ok) @ weight)
+            if new_count >= count:
+                axis, count = new, new_count
+        return axis
+    # many points: only the usable ones are held (candidates x usable points), every candidate counted on an
+    # even subset of them, the best few on all of them; the weights held are counted exactly (targets and
+    # search points apart), so that ties go to the earliest candidate
+    live = np.flatnonzero(ok)
+    n_live = int(np.searchsorted(live, n))  # the usable targets come first
+    uo = u[live]  # (m', 3)
+
+    def held_weight(inside: np.ndarray) -> np.ndarray:
+        return np.count_nonzero(inside[..., :n_live], axis=-1) + w * np.count_nonzero(inside[..., n_live:], axis=-1)
+
+    sub = np.unique(np.linspace(0, len(live) - 1, _SCREEN_POINTS).round().astype(np.int64))
+    k_t = int(np.searchsorted(sub, n_live))
+    inside = cands @ uo[sub].T >= cos_half
+    rough = np.count_nonzero(inside[:, :k_t], axis=1) + w * np.count_nonzero(inside[:, k_t:], axis=1)
+    top = np.sort(np.argsort(-rough, kind="stable")[:_SCREEN_FINALISTS])  # in candidate order: ties to the earliest
+    exact = held_weight(cands[top] @ uo.T >= cos_half)
+    pick = int(top[int(exact.argmax())])
+    axis, count = cands[pick], float(exact.max())
+    weights = np.where(np.arange(len(live)) < n_live, 1.0, w)
     for _ in range(refine_iterations):
-        inside = (u @ axis >= cos_half) & ok
-        mean = (inside * weight) @ u
+        inside = uo @ axis >= cos_half
+        mean = (inside * weights) @ uo
         norm = float(np.linalg.norm(mean))
         if norm == 0:
             break
         new = mean / norm
-        new_count = float(((u @ new >= cos_half) & ok) @ weight)
+        new_count = float(held_weight(uo @ new >= cos_half))
         if new_count >= count:
             axis, count = new, new_count
     return axis
@@ -407,7 +459,7 @@ def _aim_one(
 
 def _joint_coverage(
     centroid_dir: np.ndarray, unit: np.ndarray, usable: np.ndarray, cos_half: float, refine_iterations: int,
-    *, start: np.ndarray, weight: np.ndarray, n: int,
+    *, start: np.ndarray, weight: np.ndarray, n: int, w: float, cap: int,
 ) -> np.ndarray:
     """Greedy aiming, or the independent ``start`` axes when their union is larger, then one round
     of coordinate ascent on the weight of the points in the union of the cones (never below ``start``'s)."""
@@ -416,7 +468,7 @@ def _joint_coverage(
     held = np.zeros(usable.shape, dtype=bool)  # (a, m): in UAV i's cone and usable from it
     for i in range(a):
         ok = usable[i] & ~held.any(axis=0)
-        axes[i] = _aim_one(centroid_dir[i], unit[i], ok, cos_half, refine_iterations, weight, n)
+        axes[i] = _aim_one(centroid_dir[i], unit[i], ok, cos_half, refine_iterations, n, w, cap)
         held[i] = (unit[i] @ axes[i] >= cos_half) & usable[i]
     union = float(held.any(axis=0) @ weight)
     held0 = (np.einsum("amk,ak->am", unit, start) >= cos_half) & usable
@@ -424,7 +476,7 @@ def _joint_coverage(
         axes, held, union = start.copy(), held0, float(held0.any(axis=0) @ weight)
     for i in range(a):
         others = np.delete(held, i, axis=0).any(axis=0)
-        axis = _aim_one(centroid_dir[i], unit[i], usable[i] & ~others, cos_half, refine_iterations, weight, n)
+        axis = _aim_one(centroid_dir[i], unit[i], usable[i] & ~others, cos_half, refine_iterations, n, w, cap)
         mine = (unit[i] @ axis >= cos_half) & usable[i]
         new_union = float((mine | others) @ weight)
         if new_union >= union:

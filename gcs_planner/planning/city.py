@@ -22,6 +22,8 @@ __all__ = [
     "uniform_points",
 ]
 
+import threading
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
@@ -70,6 +72,35 @@ def _collinear(pts: np.ndarray) -> bool:
     return bool(sv[-1] <= 1e-9 * max(sv[0], 1e-300))
 
 
+_TREES: OrderedDict[int, tuple[Sequence[Building], shapely.STRtree]] = OrderedDict()
+_TREES_KEPT = 16
+_TREES_LOCK = threading.Lock()
+
+
+def _footprint_tree(buildings: Sequence[Building]) -> shapely.STRtree:
+    """The STRtree of these footprints, built once per tuple of buildings.
+
+    Planning asks the same city (and its grown footprints) hundreds of times
+    per plan (every transition tried, every leg's floor); rebuilding the tree
+    each time cost more than the queries at 250 buildings.  Tuples of frozen
+    buildings cannot change, so the tree is kept by the tuple's identity (the
+    tuple itself is held, so its id is not reused) for the last few cities.
+    """
+    key = id(buildings)
+    with _TREES_LOCK:  # the daemon plans on a worker thread
+        hit = _TREES.get(key)
+        if hit is not None and hit[0] is buildings:
+            _TREES.move_to_end(key)
+            return hit[1]
+    tree = shapely.STRtree([Polygon(b.footprint_m) for b in buildings])
+    if isinstance(buildings, tuple):
+        with _TREES_LOCK:
+            _TREES[key] = (buildings, tree)
+            while len(_TREES) > _TREES_KEPT:
+                _TREES.popitem(last=False)
+    return tree
+
+
 def buildings_containing(buildings: Sequence[Building], points_m: np.ndarray) -> np.ndarray:
     """Index of the building each point stands inside, or -1 on free ground.
 
@@ -88,8 +119,7 @@ def buildings_containing(buildings: Sequence[Building], points_m: np.ndarray) ->
     out = np.full(len(p), -1, dtype=np.int64)
     if len(p) == 0 or not buildings:
         return out
-    polys = [Polygon(b.footprint_m) for b in buildings]
-    tree = shapely.STRtree(polys)
+    tree = _footprint_tree(buildings)
     pts = shapely.points(p)
     pt_idx, poly_idx = tree.query(pts, predicate="intersects")
     # later buildings do not override earlier ones: keep the first hit per point

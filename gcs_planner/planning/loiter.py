@@ -75,6 +75,7 @@ __all__ = [
 ]
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import shapely
@@ -83,7 +84,7 @@ from shapely.geometry import Polygon
 from ..errors import InputError
 from ..model import Airframe, Area, Building, Camera, CircleOverlap, Group, LoiterCircle, LoiterPlan
 from ..settings import LoiterSettings
-from .camera import boresight_towards, in_camera_cone
+from .camera import boresight_towards, cone_and_range
 from .city import buildings_containing
 from .line_of_sight import LineOfSight
 
@@ -159,11 +160,9 @@ class _Objective:
         if len(centers) == 0:
             return np.zeros(0), np.zeros(0), (np.zeros((0, 0), dtype=np.int64) if counts else None)
         pts = self.points(centers, stride)
-        cone = in_camera_cone(pts, boresight_towards(pts, self.aim), tgt, self.camera)
+        cone, slant = cone_and_range(pts, boresight_towards(pts, self.aim), tgt, self.camera)
         blocked = self.los.blocked_pairs(pts, tgt, mask=None if counts else cone)
         vis = cone & ~blocked
-        rel = pts[:, None, :] - tgt[None, :, :]
-        slant = np.sqrt(np.einsum("ank,ank->an", rel, rel))
         c = len(centers)
         v = vis.reshape(c, -1).mean(axis=1)
         s = slant.reshape(c, -1).mean(axis=1)
@@ -430,14 +429,15 @@ def _screen_set(
 
 
 def _local_search(
-    obj: _Objective, start: np.ndarray, fa: Area, keepout: Keepout, settings: LoiterSettings, pool: _Pool
+    obj: _Objective, start: np.ndarray, fa: Area, keepout: Keepout, settings: LoiterSettings, pool: _Pool,
+    subset: np.ndarray | None = None,
 ) -> None:
     """Compass pattern search on the cheap V (every ``local_stride``-th circle
-    point) from ``start``; the best points it visits are scored on the full V
-    and added to ``pool``."""
+    point, the targets of ``subset`` when given) from ``start``; the best
+    points it visits are scored on the full V and added to ``pool``."""
     stride = settings.local_stride
     step = settings.local_step_m if settings.local_step_m is not None else obj.radius / 10.0
-    v0, s0, _ = obj.score(start, stride=stride)
+    v0, s0, _ = obj.score(start, stride=stride, subset=subset)
     c, v, s = start, float(v0[0]), float(s0[0])
     seen_c, seen_v, seen_s = [start[None, :]], [v0], [s0]
     axes = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
@@ -451,7 +451,7 @@ def _local_search(
         polls += 1
         moved = False
         if len(cand):
-            vv, ss, _ = obj.score(cand, stride=stride)
+            vv, ss, _ = obj.score(cand, stride=stride, subset=subset)
             seen_c.append(cand)
             seen_v.append(vv)
             seen_s.append(ss)
@@ -554,15 +554,61 @@ def optimise_circle(
         No targets or non-finite coordinates.
     """
     tgt = _check_targets(targets_m)
+    keepout = Keepout(obstacles, airframe.turn_radius_min_m)
+    draws = _draw(tgt, flight_area, airframe.turn_radius_min_m, keepout, settings, rng)
+    return _optimise(tgt, draws, los=los, airframe=airframe, camera=camera, flight_area=flight_area,
+                     settings=settings, group=group, keepout=keepout)
+
+
+class _Draws:
+    """Every random choice of one group's circle search, drawn before any scoring.
+
+    Drawn for the groups in order on the caller's thread, so that scoring the
+    groups on worker threads (:func:`plan_circles`) gives the same circles as
+    scoring them one after the other.
+    """
+
+    __slots__ = ("candidates", "local", "screen")
+
+    def __init__(self, candidates: np.ndarray, screen: np.ndarray | None, local: np.ndarray | None) -> None:
+        self.candidates = candidates
+        self.screen = screen
+        self.local = local
+
+
+def _draw(tgt: np.ndarray, fa: Area, r: float, keepout: Keepout, settings: LoiterSettings,
+          rng: np.random.Generator) -> _Draws:
+    if settings.method == "paper":
+        return _Draws(np.zeros((0, 2)), None, None)
+    centroid = clamp_to_area(tgt.mean(axis=0), fa)[0]
+    cand = _screen_set(centroid, fa, r, settings, rng)
+    cand = cand[keepout.ok(cand)]
+    n = len(tgt)
+    screen = np.sort(rng.choice(n, settings.screen_targets, replace=False)) if len(cand) and n > settings.screen_targets else None
+    local = np.sort(rng.choice(n, settings.local_targets, replace=False)) if n > settings.local_targets else None
+    return _Draws(cand, screen, local)
+
+
+def _optimise(
+    tgt: np.ndarray,
+    draws: _Draws,
+    *,
+    los: LineOfSight,
+    airframe: Airframe,
+    camera: Camera,
+    flight_area: Area,
+    settings: LoiterSettings,
+    group: int,
+    keepout: Keepout,
+) -> LoiterCircle:
     aim = tgt.mean(axis=0)
     r = airframe.turn_radius_min_m
     obj = _Objective(tgt, aim, los=los, airframe=airframe, camera=camera, samples=settings.samples)
-    keepout = Keepout(obstacles, r)
     centroid = clamp_to_area(aim, flight_area)[0]
     pool = _Pool()
 
     # the centroid circle (its blocked counts are the paper's point costs)
-    run_paper = settings.method == "paper" or settings.report_paper
+    run_paper = settings.method == "paper" or bool(settings.report_paper)
     v0, s0, cost = obj.score(centroid, counts=run_paper)
     pool.add(centroid, v0, s0)
     v_centroid = float(v0[0])
@@ -584,20 +630,15 @@ def optimise_circle(
         best_s = float(np.concatenate(paper_pool.s)[k])
     else:
         # global: screen a candidate set on the cheap V, full V for the finalists
-        cand = _screen_set(centroid, flight_area, r, settings, rng)
-        cand = cand[keepout.ok(cand)]
+        cand = draws.candidates
         if len(cand):
-            n = len(tgt)
-            subset = None
-            if n > settings.screen_targets:
-                subset = np.sort(rng.choice(n, settings.screen_targets, replace=False))
-            sv, ss, _ = obj.score(cand, stride=settings.screen_stride, subset=subset)
+            sv, ss, _ = obj.score(cand, stride=settings.screen_stride, subset=draws.screen)
             finalists = cand[np.lexsort((ss, -sv))[: settings.finalists]]
             fv, fs, _ = obj.score(finalists)
             pool.add(finalists, fv, fs)
         # local: pattern search from the best so far
         start, _, _ = pool.best(keepout)
-        _local_search(obj, start, flight_area, keepout, settings, pool)
+        _local_search(obj, start, flight_area, keepout, settings, pool, draws.local)
         best_c, best_v, best_s = pool.best(keepout)
 
     return LoiterCircle(
@@ -631,6 +672,7 @@ def plan_circles(
     rng: np.random.Generator,
     buildings: Sequence[Building] = (),
     settings: LoiterSettings = LoiterSettings(),
+    threads: int = 1,
 ) -> LoiterPlan:
     """Choose every group's loiter circle, independently, and report overlaps.
 
@@ -652,6 +694,10 @@ def plan_circles(
         objective (warned), and circles are kept off those reaching the flight
         altitude when possible (warned otherwise).
     settings : LoiterSettings
+    threads : int
+        Groups scored at once on worker threads (the line-of-sight engine and
+        numpy release the GIL); the circles do not depend on it: every random
+        choice is drawn first, group by group, on the caller's thread.
 
     Returns
     -------
@@ -670,7 +716,8 @@ def plan_circles(
     inside = buildings_containing(buildings, pos) if len(buildings) else np.full(len(pos), -1)
     tall = [b for b in buildings if b.height_m >= airframe.altitude_m]
     keepout = Keepout(tall, r)
-    circles: list[LoiterCircle] = []
+    circles: list[LoiterCircle | None] = []
+    jobs: list[tuple[int, int, np.ndarray, _Draws]] = []
     for g in groups:
         members = np.asarray(g.members, dtype=np.int64)
         if len(members) == 0:
@@ -706,24 +753,28 @@ def plan_circles(
                 )
             )
             continue
-        circle = optimise_circle(
-            pos[free],
-            los=los,
-            airframe=airframe,
-            camera=camera,
-            flight_area=fa,
-            rng=rng,
-            settings=settings,
-            group=g.id,
-            obstacles=tall,
-        )
-        circles.append(circle)
+        tgt = _check_targets(pos[free])
+        jobs.append((len(circles), g.id, tgt, _draw(tgt, fa, r, keepout, settings, rng)))
+        circles.append(None)
+
+    def optimise(job: tuple[int, int, np.ndarray, _Draws]) -> tuple[int, LoiterCircle]:
+        k, gid, tgt, draws = job
+        return k, _optimise(tgt, draws, los=los, airframe=airframe, camera=camera, flight_area=fa, settings=settings,
+                            group=gid, keepout=keepout)
+
+    if threads > 1 and len(jobs) > 1:
+        with ThreadPoolExecutor(max_workers=min(threads, len(jobs)), thread_name_prefix="loiter") as pool:
+            done = list(pool.map(optimise, jobs))
+    else:
+        done = [optimise(job) for job in jobs]
+    for k, circle in done:
+        circles[k] = circle
         if tall:
             hit = np.flatnonzero(keepout.hits(np.array(circle.center_m))[0])
             if len(hit):
                 names = ", ".join(keepout.names[i] for i in hit)
                 warnings.append(
-                    f"group {g.id}: the circle passes over building(s) reaching the flight altitude "
+                    f"group {circle.group}: the circle passes over building(s) reaching the flight altitude "
                     f"({airframe.altitude_m:g} m), which the aircraft would hit: {names}"
                 )
     overlaps: list[CircleOverlap] = []

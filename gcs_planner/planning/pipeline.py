@@ -161,6 +161,7 @@ def build_plan(
             rng=rng,
             buildings=scenario.buildings,
             settings=planner.loiter,
+            threads=planner.threads,
         )
         circles = loiter.circles
         overlaps = loiter.overlaps
@@ -740,17 +741,19 @@ def _separate(
             paths = replace(paths, xyz_m=xyz)
         return paths
 
-    def judge(trs: Sequence[Transition], kept: frozenset[int] = frozenset()) -> SeparationReport:
+    def judge(trs: Sequence[Transition], kept: frozenset[int] = frozenset(), of: int | None = None) -> SeparationReport:
         """The predicted separation of these transitions; loiters on one layer closer than the minimum are conflicts.
 
-        ``kept``: indices of vehicles that keep their current missions instead, taken as flying on as they are."""
+        ``kept``: indices of vehicles that keep their current missions instead, taken as flying on as they are;
+        ``of``: only the pairs of this index."""
         loitering_close.clear()
         paths = paths_of(trs, kept)
-        rep = check_separation(paths, horizontal_m=sep.horizontal_m, vertical_m=sep.vertical_m)
+        rep = check_separation(paths, horizontal_m=sep.horizontal_m, vertical_m=sep.vertical_m, of=of)
         # the minimum with a margin: flown by waypoints and phase keeping, climbing at their own rates, aircraft
         # stray from the paths predicted by tens of metres (measured in the Monte Carlo), so a pair predicted
         # inside horizontal_m + share_layer_margin_m while less than vertical_m apart is a conflict too
-        wide = check_separation(paths, horizontal_m=sep.horizontal_m + sep.share_layer_margin_m, vertical_m=sep.vertical_m)
+        wide = check_separation(paths, horizontal_m=sep.horizontal_m + sep.share_layer_margin_m, vertical_m=sep.vertical_m,
+                                of=of)
         rep = replace(rep, pairs=tuple(
             replace(p, conflict_at_s=w.conflict_at_s) if p.conflict_at_s is None and w.conflict_at_s is not None else p
             for p, w in zip(rep.pairs, wide.pairs, strict=True)
@@ -772,7 +775,7 @@ def _separate(
     kept = frozenset(vids.index(v) for v in refused)  # refused already (clearance): flying on as they are
 
     def involved(vid: int, trs: Sequence[Transition], kept_now: frozenset[int]) -> bool:
-        return any(vid in q.vehicles for q in judge(trs, kept_now).conflicts)
+        return bool(judge(trs, kept_now, of=vids.index(vid)).conflicts)
 
     # a conflict the layers leave: one of the pair (the later id first) joins its circle another way round (the
     # quickest that clears the buildings at its layer and every other aircraft), or keeps its current mission if
@@ -787,11 +790,12 @@ def _separate(
                 continue
             layer = int(np.argmin(np.abs(grid - alts[i])))
             best = None
-            for phi in np.linspace(0.0, 2 * np.pi, _AROUND_ANGLES, endpoint=False):
-                tr = plan_transition(vehicles[i], circle_of[assignments[i].group_id], frames[i], planner.transition,
+            tries = [plan_transition(vehicles[i], circle_of[assignments[i].group_id], frames[i], planner.transition,
                                      join_angle_rad=float(phi), wind_m_s=vehicle_wind(vehicles[i], planner))
-                if best is not None and tr.join_time_s >= best.join_time_s:
-                    continue
+                     for phi in np.linspace(0.0, 2 * np.pi, _AROUND_ANGLES, endpoint=False)]
+            # the quickest join that keeps clear: tried quickest first (ties in angle order), the first that passes
+            for k in sorted(range(len(tries)), key=lambda k: float(tries[k].join_time_s)):
+                tr = tries[k]
                 if len(buildings) and not clears(i, tr)[layer]:
                     continue
                 if fence is not None and not _inside(fence, tr):  # its waypoints outside would be dropped
@@ -800,6 +804,7 @@ def _separate(
                 trial[i] = tr
                 if not involved(who, trial, kept):
                     best = tr
+                    break
             if best is not None:
                 warnings.append(
                     f"vehicles {p.vehicles[0]} and {p.vehicles[1]}: predicted loss of separation in {p.conflict_at_s:.0f} s; "

@@ -324,13 +324,18 @@ def predict_paths(
     return PredictedPaths(vehicle_ids=tuple(int(tr.vehicle_id) for tr in transitions), t_s=t, xyz_m=xyz)
 
 
-def check_separation(paths: PredictedPaths, *, horizontal_m: float, vertical_m: float) -> SeparationReport:
+def check_separation(
+    paths: PredictedPaths, *, horizontal_m: float, vertical_m: float, of: int | None = None
+) -> SeparationReport:
     """Closest distances and losses of separation of every pair.
 
     Parameters
     ----------
     paths : PredictedPaths
     horizontal_m, vertical_m : float, m
+    of : int, optional
+        Only the pairs of the aircraft in this row of ``paths`` (a planner
+        trying one aircraft's alternatives needs no others).
 
     Returns
     -------
@@ -340,6 +345,9 @@ def check_separation(paths: PredictedPaths, *, horizontal_m: float, vertical_m: 
     n = len(paths.vehicle_ids)
     horizon = float(t[-1]) if len(t) else 0.0
     ii, jj = np.triu_indices(n, k=1)
+    if of is not None:
+        keep = (ii == of) | (jj == of)
+        ii, jj = ii[keep], jj[keep]
     if len(ii) == 0 or len(t) == 0:
         return SeparationReport(horizontal_m=horizontal_m, vertical_m=vertical_m, horizon_s=horizon)
     d = paths.xyz_m[ii] - paths.xyz_m[jj]  # (pairs, T, 3)
@@ -351,20 +359,25 @@ def check_separation(paths: PredictedPaths, *, horizontal_m: float, vertical_m: 
     # the initial run: inside from the first sample on
     initial = np.cumprod(inside, axis=1).astype(bool)
     later = inside & ~initial
-    pairs = []
-    for p in range(len(ii)):
-        ih, iv, i3 = int(np.argmin(dh[p])), int(np.argmin(dv[p])), int(np.argmin(d3[p]))
-        hits = np.flatnonzero(later[p])
-        pairs.append(
-            PairSeparation(
-                vehicles=(paths.vehicle_ids[ii[p]], paths.vehicle_ids[jj[p]]),
-                min_horizontal_m=float(dh[p, ih]), min_horizontal_at_s=float(t[ih]),
-                min_vertical_m=float(dv[p, iv]), min_vertical_at_s=float(t[iv]),
-                closest_m=float(d3[p, i3]), closest_at_s=float(t[i3]),
-                loss_s=float(inside[p].sum() * dt), initial_loss_s=float(initial[p].sum() * dt),
-                conflict_at_s=float(t[hits[0]]) if len(hits) else None,
-            )
+    rows = np.arange(len(ii))
+    ih, iv, i3 = np.argmin(dh, axis=1), np.argmin(dv, axis=1), np.argmin(d3, axis=1)
+    any_later = later.any(axis=1)
+    first = np.argmax(later, axis=1)
+    loss = inside.sum(axis=1) * dt
+    initial_loss = initial.sum(axis=1) * dt
+    mh, mv, m3 = dh[rows, ih], dv[rows, iv], d3[rows, i3]
+    ids = paths.vehicle_ids
+    pairs = [
+        PairSeparation(
+            vehicles=(ids[ii[p]], ids[jj[p]]),
+            min_horizontal_m=float(mh[p]), min_horizontal_at_s=float(t[ih[p]]),
+            min_vertical_m=float(mv[p]), min_vertical_at_s=float(t[iv[p]]),
+            closest_m=float(m3[p]), closest_at_s=float(t[i3[p]]),
+            loss_s=float(loss[p]), initial_loss_s=float(initial_loss[p]),
+            conflict_at_s=float(t[first[p]]) if any_later[p] else None,
         )
+        for p in range(len(ii))
+    ]
     return SeparationReport(horizontal_m=horizontal_m, vertical_m=vertical_m, horizon_s=horizon, pairs=tuple(pairs))
 
 
