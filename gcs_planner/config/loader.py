@@ -18,6 +18,7 @@ __all__ = [
     "config_from_mapping",
     "load_config",
     "load_scenario",
+    "paper_mode_mapping",
     "scenario_from_mapping",
 ]
 
@@ -596,7 +597,7 @@ def load_scenario(path: str | Path, *, require_vehicles: bool = False) -> Scenar
     return load_config(path, require_vehicles=require_vehicles).scenario
 
 
-def load_config(path: str | Path, *, require_vehicles: bool = False) -> Config:
+def load_config(path: str | Path, *, require_vehicles: bool = False, paper_mode: bool = False) -> Config:
     """Read, validate and build a config file: its scenario and its runtime configuration.
 
     Parameters
@@ -607,6 +608,10 @@ def load_config(path: str | Path, *, require_vehicles: bool = False) -> Config:
     require_vehicles : bool
         An empty ``vehicles`` list is a problem (the simulators: no aircraft to
         fly); a plan without vehicles is a legitimate preview.
+    paper_mode : bool
+        Load it as paper mode (:func:`paper_mode_mapping`): ``planner.preset:
+        paper`` with every key the preset sets taken out of the file, so each
+        takes the paper's value (``gcs-planner montecarlo --sweep``).
 
     Returns
     -------
@@ -641,7 +646,34 @@ def load_config(path: str | Path, *, require_vehicles: bool = False) -> Config:
     except yaml.YAMLError as exc:
         raise ConfigError(source, [ConfigProblem(path="", message=f"YAML error: {exc}")]) from None
     lines = _key_lines(node)
+    if paper_mode and isinstance(data, Mapping):
+        data = paper_mode_mapping(data)
     return config_from_mapping(data, source=source, base_dir=p.parent, lines=lines, require_vehicles=require_vehicles)
+
+
+def paper_mode_mapping(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A parsed config document in paper mode: ``planner.preset: paper`` and every preset key written out dropped.
+
+    README's paper-mode comparison: ``configs/paper.yaml`` with ``planner.preset: paper`` and ``grouping: {}``
+    (its ``refine: true`` dropped); every other preset key (``planner.loiter.method``, ``layout``,
+    ``planner.transition.method``, ``camera.boresight``) is dropped the same way when a config writes it.
+    """
+    out = dict(data)
+    planner = out.get("planner")
+    if isinstance(planner, Mapping):
+        out["planner"] = {**planner, "preset": "paper"}
+    for path in _PAPER_PRESET:
+        node: Any = out
+        for key in path[:-1]:
+            child = node.get(key) if isinstance(node, Mapping) else None
+            if not isinstance(child, Mapping):
+                break
+            node[key] = dict(child)
+            node = node[key]
+        else:
+            if isinstance(node, dict):
+                node.pop(path[-1], None)
+    return out
 
 
 def scenario_from_mapping(

@@ -13,7 +13,7 @@ reached by the gimbals, or chosen with ``camera.gimbal.model: ideal``),
 
 from __future__ import annotations
 
-__all__ = ["load_map", "map_paths", "recompute_map", "summary_document", "write_map", "write_summary"]
+__all__ = ["load_map", "map_paths", "recompute_map", "summary_document", "versions", "write_map", "write_summary"]
 
 import json
 import math
@@ -94,7 +94,8 @@ def _version(dist: str) -> str | None:
         return None
 
 
-def _versions() -> dict[str, str | None]:
+def versions() -> dict[str, str | None]:
+    """The versions of Python and the packages a run depends on (``summary.json``, ``sweep.json``)."""
     out: dict[str, str | None] = {"python": platform.python_version()}
     for d in ("gcs-planner", "numpy", "scipy", "shapely", "trimesh", "embreex", "pymavlink", "dask", "distributed"):
         out[d] = _version(d)
@@ -142,7 +143,7 @@ def summary_document(
         "plan_failures": sum(r.plan_failures for r in results),
         "paper": {"mean": 0.80, "lower_3sigma": 0.50},
         "config": config,
-        "versions": _versions(),
+        "versions": versions(),
         "wall_s": wall_s,
         "maps_per_minute": 60.0 * len(results) / wall_s if wall_s > 0 else None,
         "stage_s": stages,

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["plot_figure8", "plot_snapshot", "snapshot_figure"]
+__all__ = ["plot_figure8", "plot_snapshot", "plot_sweep", "snapshot_figure"]
 
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -111,3 +112,89 @@ def snapshot_figure(snapshot: dict[str, Any], *, title: str = "") -> Any:
 def plot_snapshot(snapshot: dict[str, Any], path: Path, *, title: str = "") -> None:
     """The last instant of a map: buildings, targets (seen / unseen / outside), circles, centroids, the last minute of flight."""
     snapshot_figure(snapshot, title=title).savefig(path, dpi=110)
+
+
+_SWEEP_PANELS = (("paper", "mean", "paper mode (tree): mean"), ("paper", "lower_3sigma", "paper mode: 3-sigma lower bound"),
+                 ("defaults", "mean", "defaults (mission): mean"), ("defaults", "lower_3sigma", "defaults: 3-sigma lower bound"))
+
+
+def _pct_or_nan(x: float | None) -> float:
+    return float("nan") if x is None else 100.0 * x
+
+
+def _label(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def plot_sweep(doc: dict[str, Any], path: Path) -> None:
+    """``sweep.png`` of a ``sweep.json`` document: mean and 3-sigma lower bound per cell, for each mode.
+
+    One swept key: grouped bars (paper mode and defaults) against its values, a panel for the mean and one for
+    the bound.  Two keys: a heat map per mode and statistic (first key down, second across).  More keys: a row
+    of heat maps per combination of the others (small multiples).
+    """
+    from .sweep import cell_pairs
+
+    plt = _pyplot()
+    keys, values = doc["keys"], doc["values"]
+    pairs = cell_pairs(doc)
+    records = {tuple(v[k] for k in keys): {"paper": p, "defaults": d} for v, p, d in pairs}
+    title = (f"{doc['maps']} map{'s' if doc['maps'] != 1 else ''} x {doc['minutes']:g} min per cell and mode, seed "
+             f"{doc['seed']}: targets inside the area that the cameras see (%)")
+    if len(keys) == 1:
+        xs = values[keys[0]]
+        fig, axes = plt.subplots(1, 2, figsize=(max(7.0, 1.6 * len(xs) + 3), 4.2), sharey=True)
+        width = 0.38
+        for ax, (stat, name) in zip(axes, (("mean", "mean"), ("lower_3sigma", "3-sigma lower bound")), strict=True):
+            for j, (mode, color, label) in enumerate((("paper", "0.6", "paper mode (tree)"),
+                                                      ("defaults", "tab:blue", "defaults (mission)"))):
+                ys = [_pct_or_nan(records[(x,)][mode][stat]) for x in xs]
+                pos = np.arange(len(xs)) + (j - 0.5) * width
+                bars = ax.bar(pos, ys, width, color=color, label=label)
+                ax.bar_label(bars, labels=[f"{y:.1f}" for y in ys], fontsize=8, padding=2)
+            ax.set_xticks(np.arange(len(xs)), [_label(x) for x in xs])
+            ax.set_xlabel(keys[0])
+            ax.set_title(name)
+            ax.set_ylim(min(0.0, *(_pct_or_nan(r[m][stat]) for r in records.values() for m in ("paper", "defaults"))) - 2, 105)
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].set_ylabel("%")
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncols=2, fontsize=8, frameon=False)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout(rect=(0, 0.06, 1, 1))
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return
+    rows_keys = keys[2:]
+    rows = list(itertools.product(*(values[k] for k in rows_keys))) or [()]
+    ys, xs = values[keys[0]], values[keys[1]]
+    cell_w, cell_h = 0.75, 0.5
+    fig_w = 4 * max(2.6, cell_w * len(xs) + 1.2) + 1.0
+    fig_h = len(rows) * max(2.0, cell_h * len(ys) + 1.3) + 0.8
+    fig, axes = plt.subplots(len(rows), 4, figsize=(fig_w, fig_h), squeeze=False)
+    image = None
+    for r, rest in enumerate(rows):
+        for c, (mode, stat, name) in enumerate(_SWEEP_PANELS):
+            ax = axes[r][c]
+            grid = np.array([[_pct_or_nan(records[(y, x, *rest)][mode][stat]) for x in xs] for y in ys])
+            image = ax.imshow(grid, cmap="viridis", vmin=0, vmax=100, aspect="auto")
+            for i in range(len(ys)):
+                for j in range(len(xs)):
+                    v = grid[i, j]
+                    ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.1f}", ha="center", va="center", fontsize=8,
+                            color="black" if np.isfinite(v) and v > 60 else "white")
+            ax.set_xticks(range(len(xs)), [_label(x) for x in xs], fontsize=8)
+            ax.set_yticks(range(len(ys)), [_label(y) for y in ys], fontsize=8)
+            ax.set_xlabel(keys[1], fontsize=8)
+            if c == 0:
+                where = ", ".join(f"{k}={_label(v)}" for k, v in zip(rows_keys, rest, strict=True))
+                ax.set_ylabel(f"{where}\n{keys[0]}" if where else keys[0], fontsize=8)
+            if r == 0:
+                ax.set_title(name, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.94, 1))
+    cax = fig.add_axes((0.95, 0.12, 0.01, 0.7))
+    fig.colorbar(image, cax=cax)
+    cax.set_title("%", fontsize=9)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
