@@ -39,6 +39,8 @@ GCS_FLAGS = [
     (["montecarlo"], "--snapshots", NONNEG_INT),
     (["montecarlo"], "--buildings", NONNEG_INT),
     (["montecarlo"], "--fov", FOV),
+    (["montecarlo"], "--aircraft", VEHICLES),
+    (["montecarlo"], "--targets", POS_INT),
     (["run", "--connect", "udp:127.0.0.1:14550"], "--duration", POS_FLOAT),
     (["run", "--connect", "udp:127.0.0.1:14550"], "--sysid", SYSID),
     (["run", "--connect", "udp:127.0.0.1:14550"], "--speedup", POS_FLOAT),
