@@ -138,7 +138,7 @@ def dask_sweep(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_sweep_on_a_dask_local_cluster_writes_its_documents(dask_sweep, capsys):
+def test_sweep_on_a_dask_local_cluster_writes_its_documents(dask_sweep):
     doc = json.loads((dask_sweep / "sweep.json").read_text())
     assert doc["keys"] == ["buildings", "fov"] and doc["values"] == {"buildings": [40], "fov": [60.0, 120.0]}
     assert (doc["maps"], doc["minutes"], doc["seed"]) == (2, float(MINUTES), 4)
