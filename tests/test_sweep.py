@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli_args import OneLineParser
-from gcs_planner.config.loader import load_config, load_scenario
+from gcs_planner.config.loader import load_config, load_scenario, paper_mode_mapping
 from gcs_planner.sim.cli import add_montecarlo_parser, run_montecarlo
 from gcs_planner.sim.export import load_map, map_paths
 from gcs_planner.sim.fleet import spread_fleet
@@ -192,3 +192,17 @@ def test_sweep_of_the_fleet_size_with_targets_set(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "| aircraft | built up |" in printed and "| 4 | " in printed  # the table, printed at the end
     assert (out / "sweep.png").stat().st_size > 10_000
+
+
+def test_paper_mode_is_readmes_recipe_and_drops_every_preset_key_written(tmp_path):
+    recipe = tmp_path / "paper-mode.yaml"
+    recipe.write_text(CONFIG.read_text().replace("planner:\n", "planner:\n  preset: paper\n")
+                      .replace("grouping: {refine: true}", "grouping: {}"))
+    ours, readme = load_config(CONFIG, paper_mode=True).scenario, load_config(recipe).scenario
+    assert ours.planner == readme.planner and ours.camera == readme.camera
+    assert (ours.planner.grouping.refine, ours.planner.loiter.method, ours.camera.boresight) == (False, "paper", "centroid")
+    doc = {"camera": {"fov_deg": 90, "boresight": "max_coverage"},
+           "planner": {"groups": 3, "loiter": {"method": "optimised", "layout": "shared", "radius_min_m": 250}}}
+    out = paper_mode_mapping(doc)
+    assert out == {"camera": {"fov_deg": 90}, "planner": {"groups": 3, "preset": "paper", "loiter": {"radius_min_m": 250}}}
+    assert doc["planner"]["loiter"]["method"] == "optimised" and doc["camera"]["boresight"] == "max_coverage"  # untouched
