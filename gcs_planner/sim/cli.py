@@ -183,9 +183,10 @@ def run_to_directory(
                            extra={"guidance": settings.guidance, "stages": list(STAGES)})
     write_summary(out, doc)
     evasion = "no evasion" if settings.sitl.targets.evasion == "none" else f"evasion {settings.evasion_trigger}"
-    plot_figure8(summary, out / "figure8.png", title=f"{len(results)} maps, guidance {settings.guidance}, "
-                 f"{settings.city.count} buildings, fov {scenario.camera.fov_deg:g} deg, gimbal {scenario.camera.gimbal.model},\n"
-                 f"{evasion}, {settings.sitl.gmti.model} GMTI sensor, tracker")
+    plot_figure8(summary, out / "figure8.png", title=f"{len(results)} maps, {len(scenario.vehicles)} aircraft, about "
+                 f"{settings.targets_inside} targets inside, guidance {settings.guidance}, {settings.city.count} buildings,\n"
+                 f"fov {scenario.camera.fov_deg:g} deg, gimbal {scenario.camera.gimbal.model}, {evasion}, "
+                 f"{settings.sitl.gmti.model} GMTI sensor, tracker")
     return doc
 
 

@@ -155,7 +155,8 @@ def plot_sweep(doc: dict[str, Any], path: Path) -> None:
             ax.set_xticks(np.arange(len(xs)), [_label(x) for x in xs])
             ax.set_xlabel(keys[0])
             ax.set_title(name)
-            ax.set_ylim(min(0.0, *(_pct_or_nan(r[m][stat]) for r in records.values() for m in ("paper", "defaults"))) - 2, 105)
+            low = min(0.0, *(_pct_or_nan(r[m][stat]) for r in records.values() for m in ("paper", "defaults")))
+            ax.set_ylim(low - (8 if low < 0 else 2), 105)  # room for the labels under negative bars
             ax.grid(axis="y", alpha=0.3)
         axes[0].set_ylabel("%")
         handles, labels = axes[0].get_legend_handles_labels()
