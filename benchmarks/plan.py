@@ -20,6 +20,7 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
+from gcs_planner.blas import single_blas_thread
 from gcs_planner.config.loader import scenario_from_mapping
 from gcs_planner.planning.pipeline import PlanningContext, build_plan
 
@@ -31,6 +32,7 @@ def main() -> None:
     parser.add_argument("--maps", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3, help="timed plans per map")
     args = parser.parse_args()
+    single_blas_thread()  # as gcs-planner runs
     base = yaml.safe_load((ROOT / "configs" / "paper.yaml").read_text())
     stages: dict[str, list[float]] = {}
     los_ms: list[float] = []

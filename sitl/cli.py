@@ -79,6 +79,9 @@ def _status_rows(sim: object) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from gcs_planner.blas import single_blas_thread
+
+    single_blas_thread()  # the SITL's products are small; it runs beside the ground station
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:

@@ -143,3 +143,13 @@ def test_ten_aircraft_and_five_thousand_targets_plan_every_aircraft_safely() -> 
     for p in rep.pairs:  # no pair of new missions is predicted inside both minima after the start
         if set(p.vehicles) <= uploaded:
             assert p.loss_s == p.initial_loss_s, p
+
+
+def test_the_ground_station_runs_one_blas_thread() -> None:
+    from threadpoolctl import threadpool_info
+
+    from gcs_planner.blas import single_blas_thread
+
+    single_blas_thread()
+    blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
+    assert blas and all(i["num_threads"] == 1 for i in blas)

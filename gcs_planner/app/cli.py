@@ -29,6 +29,7 @@ from rich.table import Table
 
 from .. import __version__
 from ..cli_args import OneLineParser, bounded_int, positive_float, seed
+from ..blas import single_blas_thread
 from ..config.loader import load_config, load_scenario
 from ..errors import GcsPlannerError
 from ..exports.geojson import scene_geojson, write_geojson
@@ -249,6 +250,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gcs-planner`` console script."""
+    single_blas_thread()
     parser = _build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

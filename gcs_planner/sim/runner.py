@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
+from gcs_planner.blas import single_blas_thread
 from gcs_planner.errors import InputError
 from gcs_planner.scenario import Scenario
 
@@ -26,6 +27,7 @@ from .settings import MonteCarloSettings
 
 
 def _run_one(base: Scenario, settings: MonteCarloSettings, index: int) -> MapResult:
+    single_blas_thread()  # the workers share the cores; the map's products are small
     return run_map(base, settings, index, clock=time.perf_counter)
 
 
