@@ -153,3 +153,29 @@ def test_the_ground_station_runs_one_blas_thread() -> None:
     single_blas_thread()
     blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
     assert blas and all(i["num_threads"] == 1 for i in blas)
+
+
+def test_a_cluster_too_large_for_a_dense_matrix_gets_the_same_assignment_sparse(monkeypatch) -> None:
+    from gcs_planner.tracks import tracker as T
+    from gcs_planner.tracks.dwell import Dwell
+
+    rng = np.random.default_rng(4)
+    truth = rng.uniform(0, 300, (600, 2))  # dense traffic: the gates chain into large clusters
+    vel = rng.normal(0, 5, (600, 2))
+    cov = np.tile(np.diag([25.0, 25.0]), (600, 1, 1))
+
+    def run(dense_max: int) -> tuple[np.ndarray, np.ndarray]:
+        monkeypatch.setattr(T, "_DENSE_CLUSTER_MAX", dense_max)
+        tr = T.MultiTargetTracker(T.TrackerSettings(clutter_per_km2=1.0))
+        r = np.random.default_rng(9)
+        for k in range(6):
+            pos = truth + vel * 2.0 * k + r.normal(0, 5, truth.shape)
+            keep = r.random(len(pos)) < 0.9
+            tr.update(Dwell(t_s=2.0 * k, positions_m=pos[keep], position_cov_m2=cov[keep]))
+        e = tr.estimates(10.0)
+        return e.ids, e.positions_m
+
+    dense, sparse = run(10**12), run(0)
+    assert len(dense[0]) > 400
+    assert np.array_equal(dense[0], sparse[0])
+    np.testing.assert_allclose(dense[1], sparse[1], rtol=0, atol=1e-9)
