@@ -112,7 +112,9 @@ class LoiterSettings:
     local_targets : int
         Most targets the pattern search scores on (a seeded subset, the same
         for every centre it polls, so that neighbouring centres are compared
-        on common targets); its finalists are scored on every target.  Bounds
+        on common targets); the screen's finalists are ranked on it too, and
+        only the best of them and the search's finalists are scored on every
+        target.  Bounds
         the search's cost on large groups (issue 17: 500 targets a group at
         5,000 targets and 10 groups); groups of the paper's size are smaller.
     paper_step_m : float, m

@@ -634,6 +634,9 @@ def _optimise(
         if len(cand):
             sv, ss, _ = obj.score(cand, stride=settings.screen_stride, subset=draws.screen)
             finalists = cand[np.lexsort((ss, -sv))[: settings.finalists]]
+            if draws.local is not None:  # a large group: the finalists ranked on the search's subset, the best on all
+                lv, ls, _ = obj.score(finalists, subset=draws.local)
+                finalists = finalists[[_best_index(lv, ls)]]
             fv, fs, _ = obj.score(finalists)
             pool.add(finalists, fv, fs)
         # local: pattern search from the best so far
