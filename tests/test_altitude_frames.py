@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.app.mission_record import MissionRecord
 from gcs_planner.app.runtime import build_daemon
 from gcs_planner.config.loader import load_config, load_scenario
@@ -146,7 +147,7 @@ def test_daemon_flies_origin_alt_plus_altitude_from_a_home_40_m_above_the_origin
     tap = _Tap(PymavlinkLink(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190))
     runtime = replace(config.runtime, link=LinkSettings(sysid=255, heartbeat_timeout_s=5.0))
     daemon = build_daemon(scenario, runtime, links=[tap], takeoff=True, clock=lambda: sim.now_s,
-                          protocol_clock=lambda: sim.now_s, record=MissionRecord(None))
+                          protocol_clock=lambda: sim.now_s, record=MissionRecord(None), runner=InlinePlanRunner())
     try:
         jobs = []  # every mission the daemon uploaded (the first with the takeoff; then its radius corrections)
         for _ in range(int(150.0 * sim.settings.rate_hz)):
@@ -196,7 +197,7 @@ def test_daemon_warns_once_when_the_planned_altitude_is_barely_above_a_home(capl
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
     daemon = Daemon(scenario, fleet, None, TrackIngest(scenario.origin, MultiTargetTracker()), options=DaemonOptions(takeoff=True),
-                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, record=MissionRecord(None))
+                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, record=MissionRecord(None), runner=InlinePlanRunner())
     caplog.set_level("WARNING", logger="gcs_planner.app.daemon")
     for _ in range(int(20.0 * sim.settings.rate_hz)):
         sim.step()

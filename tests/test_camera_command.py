@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.app.daemon import Daemon, DaemonOptions
 from gcs_planner.app.terminal import status_table
 from gcs_planner.config.loader import load_config
@@ -43,7 +44,7 @@ def _run(*, manager: bool, seconds: float = 14.0, options: DaemonOptions | None 
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255)
     daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=options or DaemonOptions(),
-                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, runner=InlinePlanRunner())
     sent: list = []
     real_send = fleet.send
 

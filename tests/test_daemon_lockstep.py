@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.config.loader import load_config
 from gcs_planner.app.daemon import Daemon, DaemonOptions
 from gcs_planner.app.mission_record import MissionRecord
@@ -61,7 +62,7 @@ def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = 
     ingest = TrackIngest(scenario.origin, MultiTargetTracker(config.runtime.tracks.tracker))  # as the daemon builds it
     opts = options or DaemonOptions(takeoff=takeoff)
     daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
-                    record=record)
+                    record=record, runner=InlinePlanRunner())
     return scenario, sim, daemon, feed, vehicle
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.mavlink.fleet import Fleet
 from gcs_planner.mavlink.link import MemoryLink
 from gcs_planner.mavlink.link import mavlink2 as M
@@ -120,7 +121,7 @@ def test_a_silent_link_is_named_after_5_s_then_every_30_s_until_heard(caplog) ->
     name = quiet.connection
     t = [100.0]
     daemon = Daemon(scenario, Fleet([quiet, heard]), None, TrackIngest(scenario.origin, MultiTargetTracker()),
-                    clock=lambda: t[0], protocol_clock=lambda: t[0])
+                    clock=lambda: t[0], protocol_clock=lambda: t[0], runner=InlinePlanRunner())
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     caplog.set_level(logging.WARNING, logger="gcs_planner.mavlink.fleet")
 

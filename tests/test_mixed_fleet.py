@@ -20,6 +20,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.config.loader import config_from_mapping, load_config
 from gcs_planner.errors import ConfigError
 from gcs_planner.exports.plan_json import plan_to_json
@@ -333,7 +334,7 @@ def flown_mixed(tmp_path_factory: pytest.TempPathFactory):
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
     daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=DaemonOptions(),
-                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, runner=InlinePlanRunner())
     samples = []
     start = time.monotonic()
     steps_per_s = int(round(sim.settings.rate_hz))

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.planning.radius import RadiusLoop, commanded_radius_m, lap_radius, next_gain, swept_rad
 
 
@@ -105,7 +106,8 @@ def test_daemon_corrects_the_radius_the_sitl_flies_wide_and_keeps_it_across_plan
     gcs, vehicle = MemoryLink.pair(a_system=255, b_system=1)
     sim.attach(vehicle)
     daemon = Daemon(one, Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0), feed, TrackIngest(one.origin, MultiTargetTracker()),
-                    options=DaemonOptions(), clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+                    options=DaemonOptions(), clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
+                    runner=InlinePlanRunner())
     _run(sim, daemon, 240.0)
     sysid = one.vehicles[0].sysid
     rec = daemon.fleet.vehicles[sysid]

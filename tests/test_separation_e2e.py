@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 import yaml
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.app.daemon import Daemon, DaemonOptions
 from gcs_planner.config.loader import config_from_mapping
 from gcs_planner.exports.plan_json import plan_to_json
@@ -208,7 +209,7 @@ def _head_on(offset_m: float, *, alt2_m: float | None = None):
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
     daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=DaemonOptions(),
-                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, runner=InlinePlanRunner())
     return scenario, sim, daemon
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
+from gcs_planner.app.plan_runner import InlinePlanRunner
 from gcs_planner.app.daemon import Daemon, DaemonOptions
 from gcs_planner.app.terminal import status_table
 from gcs_planner.config.loader import load_config
@@ -42,7 +43,7 @@ def _rig(*, options: DaemonOptions = DaemonOptions()):
     sim.attach(vehicle)
     fleet = Fleet([gcs], own_sysid=255, heartbeat_timeout_s=5.0)
     daemon = Daemon(scenario, fleet, feed, TrackIngest(scenario.origin, MultiTargetTracker()), options=options,
-                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s)
+                    clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s, runner=InlinePlanRunner())
     return scenario, sim, daemon
 
 

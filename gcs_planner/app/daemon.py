@@ -1,11 +1,25 @@
 """The ground-station daemon: discover aircraft, ingest tracks, re-plan, upload.
 
-One loop, one thread.  Each :meth:`Daemon.step` reads every MAVLink link and
-the track feed (bounded, never blocking), advances every protocol machine,
-and when a plan is due builds one with the same
-:func:`~gcs_planner.planning.pipeline.build_plan` as ``gcs-planner plan``,
-then starts a :class:`~gcs_planner.mavlink.mission_job.MissionJob` for every
-aircraft whose mission changed.
+One I/O loop, and plans off it.  Each :meth:`Daemon.step` reads every MAVLink
+link and the track feed (bounded, never blocking), advances every protocol
+machine, and when a plan is due hands it to the :mod:`plan runner <.plan_runner>`,
+which builds it with the same :func:`~gcs_planner.planning.pipeline.build_plan`
+as ``gcs-planner plan`` in a worker thread while the loop goes on
+(heartbeats, telemetry, upload retries, the live status).  The step that
+finds the plan done applies it: it starts a
+:class:`~gcs_planner.mavlink.mission_job.MissionJob` for every aircraft whose
+mission changed, and logs the plan and its warnings.
+
+One plan at a time: a plan falling due while one is computed waits for it,
+and takes its inputs (tracks, aircraft, the previous plan) when it starts, so
+the newest tracks win; several falling due meanwhile make one plan.  An
+aircraft that stopped being ready while its plan was computed (lost,
+rebooted and reading its mission, its position stale, left alone) is not
+uploaded to ("sys N: no longer ready since plan M began ...", event
+``plan_stale``); the event that made it so asks for the next plan, which
+leaves it out.  A planning error is logged and the daemon goes on.  At
+shutdown a plan still being computed is abandoned (nothing is uploaded from
+it).
 
 A plan is due every ``planner.regroup_period_s`` and on events: a vehicle
 joins, is lost, recovers or reboots, or the number of tracks changes by more
@@ -50,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from .mission_record import MissionRecord
+from .plan_runner import PlanJob, PlanOutcome, PlanRunner, ThreadPlanRunner
 from .separation_watch import SeparationWatch, WatchEvent
 from .speed_demand import DEFAULT_SPEED, SpeedDemands
 from ..mavlink.fleet import Fleet, FleetEvent, VehicleRecord
@@ -209,6 +224,13 @@ class Daemon:
     record : MissionRecord, optional
         What this ground station uploaded, across restarts; by default one in
         memory (only this run's uploads are its own).
+    runner : PlanRunner, optional
+        Where plans are computed: by default a :class:`~.plan_runner.ThreadPlanRunner`
+        (off the I/O loop); the lock-step tests pass an
+        :class:`~.plan_runner.InlinePlanRunner`.
+    planner : callable, optional
+        :func:`~gcs_planner.planning.pipeline.build_plan` (its signature); tests
+        pass a slow one.
     """
 
     def __init__(
@@ -224,6 +246,8 @@ class Daemon:
         plan_out: Path | None = None,
         plan_writer: Callable[[Path, Plan], None] | None = None,
         record: MissionRecord | None = None,
+        runner: PlanRunner | None = None,
+        planner: Callable[..., Plan] = build_plan,
     ) -> None:
         self.scenario = scenario
         self.fleet = fleet
@@ -239,6 +263,8 @@ class Daemon:
         self.foreign: dict[int, int] = {}  # sysid -> items of the operator's mission found on it, until replaced
         self.left_alone: set[int] = set()  # sysids flying an operator's mission, not planned for (take_over off)
         self.context = PlanningContext.from_scenario(scenario)
+        self.runner: PlanRunner = runner if runner is not None else ThreadPlanRunner()
+        self.planner = planner
         self.plan: Plan | None = None
         self.plans = 0
         self.plan_errors = 0
@@ -287,7 +313,8 @@ class Daemon:
             self._measure_radii(pnow)
         self.ingest.flush(now)
         if self._plan_due(now):
-            self._plan(now, pnow)
+            self._request_plan(now)
+        self.runner.poll()  # a plan done is applied here, on the loop
         if now >= self._next_phase_s:
             self._next_phase_s = now + _PHASE_PERIOD_S
             self._keep_phases(pnow)
@@ -408,8 +435,12 @@ class Daemon:
     def shutdown(self, *, grace_s: float = 5.0) -> None:
         """Finish uploads in progress (at most ``grace_s``), abandon the rest.
 
-        Aircraft keep whatever mission they have; nothing is disarmed.
+        Aircraft keep whatever mission they have; nothing is disarmed.  A plan
+        still being computed is abandoned: no upload starts from it.
         """
+        running = self.runner.running
+        if not self.runner.close(wait_s=0.0):
+            _log.info("shutdown: the plan in progress (%s) is abandoned; the aircraft keep their missions", running)
         end = self.protocol_clock() + grace_s
         for rec in self.fleet.vehicles.values():
             if rec.job is not None and not rec.job.done:
@@ -756,43 +787,64 @@ class Daemon:
             )
         return out
 
-    def _plan(self, now: float, pnow: float) -> None:
+    def _request_plan(self, now: float) -> None:
+        """A plan is due: hand it to the runner (started now when none runs, else after the one running)."""
         reason = self._pending_event or "period"
         self._pending_event = None
         self._last_plan_at = now
         if self._first_plan_attempt == -math.inf:
             self._first_plan_attempt = now
         self._next_plan = now + self.scenario.planner.regroup_period_s
+        running = self.runner.running
+        if running is not None:
+            _log.debug("plan (%s) waits for the plan in progress (%s)", reason, running)
+        self.runner.submit(PlanJob(label=reason, prepare=lambda: self._prepare_plan(reason), finish=self._apply_plan))
+
+    def _prepare_plan(self, reason: str) -> Callable[[], _Planned] | None:
+        """On the I/O loop, as the plan starts: its inputs, now; the work for the runner (None: no aircraft ready)."""
+        now = self.clock()
         pairs = self.vehicle_states()
         if not pairs:
             grounded = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.telemetry.snapshot().fixed_wing)
             hint = f"; {grounded} on the ground or without a fix (--takeoff flies those on the ground)" if grounded else ""
             _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)%s", reason, hint)
             self._next_plan = now + min(5.0, self.scenario.planner.regroup_period_s)
-            return
+            return None
         tracks = self.tracker.tracks(now)
         self._tracks_at_plan = len(tracks)
         rng = np.random.default_rng([self.scenario.planner.seed, self.plans])
         flown = {None if rec.circle is None else rec.circle[:4] for rec, _ in pairs}  # each on its own layer
         flown_shared = next(iter(flown)) if self.plan is None and len(pairs) > 1 and len(flown) == 1 else None
-        try:
-            plan = build_plan(
-                tracks,
-                [v for _, v in pairs],
-                self.scenario,
-                rng=rng,
-                clock=time.perf_counter,
-                context=self.context,
-                previous=self.plan,
-                flown_shared=flown_shared,
-            )
-        except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
+        vehicles = [v for _, v in pairs]
+        scenario, context, previous, planner = self.scenario, self.context, self.plan, self.planner
+
+        def work() -> _Planned:  # off the loop: nothing here reads or writes the daemon
+            plan = planner(tracks, vehicles, scenario, rng=rng, clock=time.perf_counter, context=context,
+                           previous=previous, flown_shared=flown_shared)
+            return _Planned(pairs=pairs, plan=plan, started_s=now)
+
+        return work
+
+    def _apply_plan(self, outcome: PlanOutcome) -> None:
+        """On the I/O loop, as a plan is done: start the uploads, log it and its warnings, write its JSON.
+
+        An aircraft planned for that is no longer ready (lost, rebooted and reading its
+        mission, without a usable position, left alone) is not uploaded to: the event
+        that made it so asks for a new plan (module docstring).
+        """
+        reason = outcome.label
+        if outcome.error is not None:
+            exc = outcome.error
             self.plan_errors += 1
             _log.error("planning failed (%s): %s: %s", reason, type(exc).__name__, exc)
             return
+        done: _Planned = outcome.value
+        plan, pairs = done.plan, done.pairs
+        pnow = self.protocol_clock()
         self.plan = plan
         self.plans += 1
-        self._plan_made_at = now
+        self._plan_made_at = self.clock()
+        ready = {rec.sysid for rec, _ in self.vehicle_states()}
         uploads = 0
         upload_warnings: list[str] = []
         by_vehicle = plan.assignment.by_vehicle() if plan.assignment else {}
@@ -800,6 +852,11 @@ class Daemon:
         for rec, vs in pairs:
             a = by_vehicle.get(rec.sysid)
             if a is None:
+                continue
+            if rec.sysid not in ready or self.fleet.vehicles.get(rec.sysid) is not rec:
+                _log.info("sys %d: no longer ready since plan %d began %.1f s ago (lost, without a usable position or "
+                          "reading its mission): not uploaded to", rec.sysid, self.plans, self._plan_made_at - done.started_s,
+                          extra={"fields": {"event": "plan_stale", "plan": self.plans, "sysid": rec.sysid}})
                 continue
             c = replace(circles[a.group_id], altitude_m=plan.altitudes_m.get(rec.sysid, circles[a.group_id].altitude_m))
             rec.assigned_group = a.group_id
@@ -1128,6 +1185,15 @@ def _group_word(group: int) -> str:
     """``g3``, ``shared``, ``idle`` (the plan log line's assignments)."""
     label = group_label(group)
     return f"g{label}" if label.lstrip("-").isdigit() else label
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Planned:
+    """A plan and what it was planned from: the aircraft (records and states) and when it began (daemon clock, s)."""
+
+    pairs: list[tuple[VehicleRecord, VehicleState]]
+    plan: Plan
+    started_s: float
 
 
 class _LapSamples:

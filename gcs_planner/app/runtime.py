@@ -23,6 +23,7 @@ from pathlib import Path
 
 from .daemon import Daemon, DaemonOptions
 from .mission_record import MissionRecord, default_record_path
+from .plan_runner import PlanRunner
 from ..errors import GcsPlannerError, InputError, LinkError
 from ..mavlink.fleet import Fleet
 from ..mavlink.link import Link, PymavlinkLink
@@ -163,6 +164,7 @@ def build_daemon(
     protocol_clock: Callable[[], float] = time.monotonic,
     wallclock: Callable[[], float] = time.time,
     record: MissionRecord | None = None,
+    runner: PlanRunner | None = None,
 ) -> Daemon:
     """A daemon over ``connect`` (connection strings) and/or ready ``links``.
 
@@ -176,6 +178,10 @@ def build_daemon(
     ``record``: what this ground station uploaded; by default the file
     ``daemon.mission_record`` (:func:`~gcs_planner.app.mission_record.default_record_path`
     when the config does not say), read now.
+
+    ``runner``: where plans are computed (by default a worker thread,
+    :class:`~gcs_planner.app.plan_runner.ThreadPlanRunner`; lock-step tests
+    pass the inline one).
 
     Raises
     ------
@@ -249,4 +255,5 @@ def build_daemon(
         plan_out=out,
         plan_writer=write_plan_json(scenario) if out else None,
         record=record,
+        runner=runner,
     )
