@@ -1,6 +1,7 @@
 """Daemon benchmark: planning cycles and mission uploads over loopback UDP.
 
     python benchmarks/daemon.py [--cycles 15] [--uploads 30] [--speedup 20]
+    python benchmarks/daemon.py --stall [--targets 5000] [--seconds 60] [--loss 0.1]
 
 The built-in SITL (3 aircraft, configs/paper.yaml, targets and GMTI on) runs
 as its own process (``gcs-sitl``) at ``--speedup`` times real time: its main
@@ -14,11 +15,32 @@ station talks to it over real UDP sockets.
   every aircraft's new mission acknowledged, then to every mission verified by
   download and the aircraft switched to AUTO;
 * upload: a 30-item mission to one aircraft, MISSION_COUNT to MISSION_ACK.
+
+``--stall``: does the ground station keep its timing while it plans?  Ten
+aircraft of the built-in SITL (``tests/data/scale10.yaml`` with ``--targets``
+targets, 5,000 by default) at real time in their own process, behind the
+UDP fault proxy (``gcs_planner.tools.faultproxy``, ``--loss`` each way) so
+that uploads retry; the daemon re-plans every ``--regroup`` seconds (plans
+back to back) and every plan uploads to every aircraft.  Measured over
+``--seconds`` after the first plan:
+
+* the largest gap between the ground station's HEARTBEATs as received by
+  another process (an observer on a link of its own, without loss: the proxy
+  would drop heartbeats too), and as sent;
+* the largest lateness of a mission-transfer retry: the wall time at which the
+  loop runs the timeout of an upload, a verifying download or a back-off past
+  its deadline, less that deadline;
+* what runs on the I/O loop per pass, at this many tracks: the loop's pass,
+  reading the links, the track feed (parsing, the tracker), heartbeats and
+  retries, applying a plan (before issue 17: computing it as well), phase
+  keeping, the separation watch and camera pointing.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
 import signal
 import socket
@@ -53,7 +75,20 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=15)
     parser.add_argument("--uploads", type=int, default=30)
     parser.add_argument("--speedup", type=float, default=20.0)
+    parser.add_argument("--stall", action="store_true", help="heartbeat gaps and retry lateness while planning (10 aircraft)")
+    parser.add_argument("--targets", type=int, default=5000)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--loss", type=float, default=0.1)
+    parser.add_argument("--regroup", type=float, default=2.0)
+    parser.add_argument("--no-cameras", action="store_true", help="daemon.point_cameras off")
+    parser.add_argument("--observe", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)  # the heartbeat observer
     args = parser.parse_args()
+    if args.observe:
+        _observe(int(args.observe[0]), Path(args.observe[1]))
+        return
+    if args.stall:
+        _stall(args)
+        return
     base = yaml.safe_load(Path("configs/paper.yaml").read_text())
     # the legacy sensor (ids, every target) so that each cycle plans about 200 tracks, as the figures always did;
     # the radar's picture is smaller (stopped and hidden targets are not detected)
@@ -133,6 +168,177 @@ def main() -> None:
     console.print(table)
     console.print(f"tracks per plan: median {statistics.median(tracks):.0f}; upload success {len(up_ms)}/{args.uploads}")
     console.print("targets: planning cycle median <= 300 ms; 30-item upload median <= 100 ms")
+
+
+# ---------------------------------------------------------------------------------------------- --stall
+
+
+def _observe(port: int, out: Path) -> None:
+    """Record the arrival (monotonic s) of every ground-station HEARTBEAT on ``port`` until SIGTERM; write them to ``out``."""
+    from pymavlink.dialects.v20 import common as mav
+
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    parser = mav.MAVLink(None)
+    arrivals: list[float] = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        sock.settimeout(0.1)
+        while not stop:
+            try:
+                data = sock.recv(65535)
+            except (TimeoutError, InterruptedError):
+                continue
+            t = time.monotonic()
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+                    arrivals.append(t)
+    out.write_text(json.dumps(arrivals))
+
+
+class _Costs:
+    """Wall time of the calls of the loop's parts (ms), by name."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, list[float]] = {}
+
+    def wrap(self, obj: object, attr: str, name: str) -> None:
+        fn = getattr(obj, attr)
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.ms.setdefault(name, []).append(1e3 * (time.perf_counter() - t0))
+
+        setattr(obj, attr, timed)
+
+    def reset(self) -> None:
+        self.ms.clear()
+
+
+def _stall(args: argparse.Namespace) -> None:
+    from gcs_planner.mavlink.mission_job import MissionJob
+    from gcs_planner.mavlink.mission_protocol import DownloadMachine
+
+    base = yaml.safe_load(Path("tests/data/scale10.yaml").read_text())
+    base["targets_random"]["count"] = args.targets
+    base["planner"]["regroup_period_s"] = args.regroup
+    base.setdefault("sitl", {})["gmti"] = {"model": "legacy", "rate_hz": 1.0}
+    scratch = Path(tempfile.mkdtemp())
+    base["daemon"] = {"mission_record": str(scratch / "missions.json"), "point_cameras": not args.no_cameras}
+    cfg = scratch / "stall.yaml"
+    cfg.write_text(yaml.safe_dump(base))
+    config = load_config(cfg)
+    scenario = config.scenario
+    sitl_port, proxy_port, feed_port, obs_port = _free_port(), _free_port(), _free_port(), _free_port()
+    hb_file = scratch / "heartbeats.json"
+    procs = [
+        subprocess.Popen([sys.executable, "-m", "sitl.cli", str(cfg), "--listen", f"udpin:127.0.0.1:{sitl_port}",
+                          "--tracks-out", f"udp:127.0.0.1:{feed_port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+        subprocess.Popen([sys.executable, "-m", "gcs_planner.tools.faultproxy", "--listen", f"127.0.0.1:{proxy_port}",
+                          "--target", f"127.0.0.1:{sitl_port}", "--loss", str(args.loss), "--seed", "1"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+        subprocess.Popen([sys.executable, __file__, "--observe", str(obs_port), str(hb_file)]),
+    ]
+    time.sleep(3.0)
+    daemon = build_daemon(scenario, config.runtime, connect=[f"udpout:127.0.0.1:{proxy_port}", f"udpout:127.0.0.1:{obs_port}"],
+                          tracks=f"udpin:127.0.0.1:{feed_port}")
+    costs = _Costs()
+    # the loop's parts (the plan's application: before issue 17 its computation too, in Daemon._plan)
+    apply_name = "_apply_plan" if hasattr(daemon, "_apply_plan") else "_plan"
+    apply_fn = getattr(daemon, apply_name)
+
+    def apply(*a, **k):
+        for rec in daemon.fleet.vehicles.values():
+            rec.uploaded_key = None  # every mission counts as changed: every plan uploads to every aircraft
+        return apply_fn(*a, **k)
+
+    daemon.__dict__[apply_name] = apply
+    for obj, attr, name in ((daemon, "step", "loop pass (Daemon.step)"), (daemon.fleet, "poll", "links read (Fleet.poll)"),
+                            (daemon.ingest, "feed", "track feed in (TrackIngest.feed)"),
+                            (daemon.ingest, "flush", "tracker (TrackIngest.flush)"),
+                            (daemon, apply_name, "plan applied" if apply_name == "_apply_plan" else "plan made and applied"),
+                            (daemon, "_keep_phases", "phase keeping"), (daemon, "_watch_separation", "separation watch"),
+                            (daemon, "_command_cameras", "camera pointing")):
+        costs.wrap(obj, attr, name)
+    late_s: list[float] = []
+    sent_hb: list[float] = []
+    measuring = [False]
+    tick = daemon.fleet.tick
+
+    def timed_tick(now_s: float):
+        t = time.monotonic()
+        if measuring[0]:
+            for rec in daemon.fleet.vehicles.values():
+                for m in [rec.job, *rec.machines]:
+                    if isinstance(m, (MissionJob, DownloadMachine)) and not m.done and m.next_deadline_s <= now_s:
+                        late_s.append(t - m.next_deadline_s)
+        before = daemon.fleet._next_heartbeat  # noqa: SLF001 - the benchmark watches the heartbeat schedule
+        t0 = time.perf_counter()
+        out = tick(now_s)
+        costs.ms.setdefault("heartbeats, retries (Fleet.tick)", []).append(1e3 * (time.perf_counter() - t0))
+        if measuring[0] and daemon.fleet._next_heartbeat != before:  # noqa: SLF001
+            sent_hb.append(t)
+        return out
+
+    daemon.fleet.tick = timed_tick
+    plan_ms: list[float] = []
+    try:
+        end = time.monotonic() + 120
+        while time.monotonic() < end and daemon.plans < 1:
+            daemon.step()
+            time.sleep(0.005)
+        if daemon.plans < 1:
+            raise SystemExit("no plan within 120 s")
+        costs.reset()
+        measuring[0] = True
+        t_start = time.monotonic()
+        plans0, seen = daemon.plans, daemon.plans
+        end = t_start + args.seconds
+        while time.monotonic() < end:
+            daemon.step()
+            if daemon.plans != seen and daemon.plan is not None:
+                seen = daemon.plans
+                plan_ms.append(daemon.plan.timing_ms.get("total", 0.0))
+            time.sleep(0.005)
+        t_end = time.monotonic()
+        tracks = len(daemon.plan.tracks) if daemon.plan is not None else 0
+        uploads = len(daemon.upload_times_s)
+        plans = daemon.plans - plans0
+    finally:
+        daemon.close(grace_s=0.0)
+        for p in reversed(procs):
+            p.send_signal(signal.SIGTERM if p is procs[-1] else signal.SIGINT)
+        for p in procs:
+            p.wait(10)
+    got = [t for t in json.loads(hb_file.read_text()) if t_start <= t <= t_end]
+    gaps = np.diff(got) if len(got) > 1 else np.zeros(1)
+    sent_gaps = np.diff(sent_hb) if len(sent_hb) > 1 else np.zeros(1)
+    console = Console()
+    console.print(f"machine: {platform.machine()}, {platform.python_implementation()} {platform.python_version()}, "
+                  f"{os.cpu_count()} cores; 10 SITL aircraft at real time, {args.targets} targets ({tracks} tracks planned), "
+                  f"loss {args.loss:g} each way; {plans} plans in {args.seconds:g} s (median {statistics.median(plan_ms or [0]):.0f} ms "
+                  f"each), {uploads} uploads")
+    table = Table(title="the ground station's timing while it plans")
+    for col in ("measure", "n", "median ms", "p99 ms", "max ms"):
+        table.add_column(col, justify="right" if col != "measure" else "left")
+
+    def row(name: str, v_ms) -> None:
+        v = np.asarray(v_ms, dtype=float)
+        if len(v) == 0:
+            table.add_row(name, "0", "-", "-", "-")
+            return
+        table.add_row(name, str(len(v)), f"{np.median(v):.0f}", f"{np.percentile(v, 99):.0f}", f"{v.max():.0f}")
+
+    row("HEARTBEAT gap, received (observer)", 1e3 * gaps)
+    row("HEARTBEAT gap, sent", 1e3 * sent_gaps)
+    row("transfer retry lateness", 1e3 * np.array(late_s))
+    for name, v in costs.ms.items():
+        row(f"on the loop: {name}", v)
+    console.print(table)
+    console.print("goals: HEARTBEAT gap <= 1200 ms; no retry later than 200 ms")
 
 
 if __name__ == "__main__":
