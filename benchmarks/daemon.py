@@ -261,8 +261,10 @@ def _stall(args: argparse.Namespace) -> None:
                             (daemon.ingest, "flush", "tracker (TrackIngest.flush)"),
                             (daemon, apply_name, "plan applied" if apply_name == "_apply_plan" else "plan made and applied"),
                             (daemon, "_keep_phases", "phase keeping"), (daemon, "_watch_separation", "separation watch"),
-                            (daemon, "_command_cameras", "camera pointing")):
-        costs.wrap(obj, attr, name)
+                            (daemon, "_command_cameras", "camera pointing" if not hasattr(daemon, "_send_pointing")
+                             else "camera pointing asked for"), (daemon, "_send_pointing", "camera pointing sent")):
+        if hasattr(obj, attr):
+            costs.wrap(obj, attr, name)
     late_s: list[float] = []
     sent_hb: list[float] = []
     measuring = [False]

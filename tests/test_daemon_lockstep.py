@@ -7,6 +7,7 @@ deterministic and fast.  The links still carry real encoded MAVLink 2 frames.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -24,6 +25,7 @@ from gcs_planner.mavlink.link import mavlink2 as M
 from gcs_planner.mavlink.mission_job import MissionJob
 from gcs_planner.mavlink.vehicle import CommandMachine
 from gcs_planner.mavlink.tlog import TlogWriter
+from gcs_planner.planning.pipeline import build_plan
 from gcs_planner.tracks.feed import TrackIngest
 from gcs_planner.tracks.tracker import MultiTargetTracker
 from sitl.sim import Simulation
@@ -37,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = None, options: DaemonOptions | None = None,
          sim: Simulation | None = None, feed: MemoryFeed | None = None, regroup_period_s: float = 60.0,
          layout: str | None = None, record: MissionRecord | None = None, shared_hysteresis: float | None = None,
-         clearance_m: float | None = None, sensor: str = "legacy"):
+         clearance_m: float | None = None, sensor: str = "legacy", plan_with=build_plan):
     """The daemon and the built-in SITL in lock-step.  ``sensor``: the SITL's GMTI sensor; these tests are about
     planning, uploads and flight, so by default the legacy sensor's scan a second with ids (the whole picture
     from the first seconds); ``test_the_radar_feed_plans_and_flies_the_fleet`` flies the default radar."""
@@ -62,7 +64,7 @@ def _rig(*, start: str = "airborne", takeoff: bool = False, tlog: Path | None = 
     ingest = TrackIngest(scenario.origin, MultiTargetTracker(config.runtime.tracks.tracker))  # as the daemon builds it
     opts = options or DaemonOptions(takeoff=takeoff)
     daemon = Daemon(scenario, fleet, feed, ingest, options=opts, clock=lambda: sim.now_s, protocol_clock=lambda: sim.now_s,
-                    record=record, runner=InlinePlanRunner())
+                    record=record, runner=InlinePlanRunner(), planner=plan_with)
     return scenario, sim, daemon, feed, vehicle
 
 
@@ -478,3 +480,46 @@ def test_a_link_silenced_for_10_s_is_lost_then_recovered_without_a_second_upload
             assert abs(math.hypot(truth.aircraft_xyz_m[i, 0] - cx, truth.aircraft_xyz_m[i, 1] - cy) - r) < 0.15 * r
             on_circle += 1
     assert on_circle >= 1
+
+
+def test_a_planning_error_is_logged_and_the_daemon_plans_on(caplog: pytest.LogCaptureFixture) -> None:
+    calls = []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("boom")
+        return build_plan(*args, **kwargs)
+
+    caplog.set_level(logging.INFO, logger="gcs_planner.app.daemon")
+    _, sim, daemon, _, _ = _rig(regroup_period_s=5.0, plan_with=flaky)
+    _run(sim, daemon, 12.0)
+    [line] = _log_lines(caplog, "planning failed")
+    assert line.levelno == logging.ERROR and line.getMessage().endswith("): RuntimeError: boom")
+    assert daemon.plan_errors == 1 and daemon.plans >= 1  # the next one (the period) planned and uploaded
+    assert all(isinstance(r.job, MissionJob) for r in daemon.fleet.vehicles.values())
+
+
+def test_an_aircraft_lost_while_its_plan_is_computed_is_not_uploaded_to(caplog: pytest.LogCaptureFixture) -> None:
+    """Found lost while the planner ran (here: inside the planner, the inline runner's only 'meanwhile'): the plan is
+    applied to the others, and the loss asks for the plan that leaves it out."""
+    seen: list[Daemon] = []
+
+    def losing(*args, **kwargs):
+        if not seen[0].plans:
+            seen[0].fleet.vehicles[2].lost = True  # as Fleet.tick marks it
+        return build_plan(*args, **kwargs)
+
+    caplog.set_level(logging.INFO, logger="gcs_planner.app.daemon")
+    _, sim, daemon, _, _ = _rig(plan_with=losing)
+    seen.append(daemon)
+    while daemon.plans == 0 and sim.now_s < 10.0:
+        sim.step()
+        daemon.step()
+    assert daemon.plans == 1 and 2 in {a.vehicle_id for a in daemon.plan.assignment.assignments}  # planned with it
+    [line] = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan_stale"]
+    assert line.fields["sysid"] == 2 and line.getMessage().startswith("sys 2: no longer ready since plan 1 began")
+    jobs = {s: r.job for s, r in daemon.fleet.vehicles.items()}
+    assert jobs[2] is None and isinstance(jobs[1], MissionJob) and isinstance(jobs[3], MissionJob)
+    [plan_line] = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "plan"]
+    assert plan_line.fields["uploads"] == 2

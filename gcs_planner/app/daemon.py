@@ -227,7 +227,8 @@ class Daemon:
     runner : PlanRunner, optional
         Where plans are computed: by default a :class:`~.plan_runner.ThreadPlanRunner`
         (off the I/O loop); the lock-step tests pass an
-        :class:`~.plan_runner.InlinePlanRunner`.
+        :class:`~.plan_runner.InlinePlanRunner`.  Camera pointing runs on a
+        runner of the same kind (:meth:`~.plan_runner.PlanRunner.sibling`).
     planner : callable, optional
         :func:`~gcs_planner.planning.pipeline.build_plan` (its signature); tests
         pass a slow one.
@@ -264,6 +265,7 @@ class Daemon:
         self.left_alone: set[int] = set()  # sysids flying an operator's mission, not planned for (take_over off)
         self.context = PlanningContext.from_scenario(scenario)
         self.runner: PlanRunner = runner if runner is not None else ThreadPlanRunner()
+        self.pointing: PlanRunner = self.runner.sibling("gcs-point")  # camera pointing, off the loop as plans are
         self.planner = planner
         self.plan: Plan | None = None
         self.plans = 0
@@ -322,6 +324,7 @@ class Daemon:
             self._next_separation_s = now + _SEPARATION_PERIOD_S
             self._watch_separation(now)
         self._command_cameras(now, pnow)
+        self.pointing.poll()
 
     @property
     def speed_commands(self) -> dict[int, float]:
@@ -441,6 +444,7 @@ class Daemon:
         running = self.runner.running
         if not self.runner.close(wait_s=0.0):
             _log.info("shutdown: the plan in progress (%s) is abandoned; the aircraft keep their missions", running)
+        self.pointing.close(wait_s=0.0)
         end = self.protocol_clock() + grace_s
         for rec in self.fleet.vehicles.values():
             if rec.job is not None and not rec.job.done:
@@ -647,12 +651,22 @@ class Daemon:
         The pointing is the Monte Carlo's (:func:`point_cameras` over the current
         tracks, each aircraft's task from the latest plan); sent as Gimbal v2
         pitch and earth-frame yaw, or as a region of interest where the boresight
-        meets the ground.
+        meets the ground.  It is computed off the loop, as plans are (the
+        daemon's ``pointing`` runner); while one pointing is computed the next
+        is not asked for, so the rate drops to what the computation allows,
+        and the commands go out, on the loop, when it is done.
         """
         if now < self._next_camera_s or pnow - self._camera_wall_s < _CAMERA_MIN_WALL_S:
             return
+        if self.pointing.running is not None:
+            return  # the last one is still being computed
         self._next_camera_s = now + 1.0 / self.scenario.camera.gimbal.command_rate_hz
         self._camera_wall_s = pnow
+        self.pointing.submit(PlanJob(label="pointing", prepare=lambda: self._prepare_pointing(now),
+                                     finish=self._send_pointing))
+
+    def _prepare_pointing(self, now: float) -> Callable[[], tuple[list[VehicleRecord], np.ndarray, np.ndarray]] | None:
+        """On the loop: the aircraft to point and what they look at; the computation (None: nothing to point)."""
         o = self.scenario.origin
         recs, xyz = [], []
         for rec in sorted(self.fleet.vehicles.values(), key=lambda r: r.sysid):
@@ -665,7 +679,7 @@ class Daemon:
             recs.append(rec)
             xyz.append((float(e), float(n), max(home_above_origin + snap.alt_rel_m, 1.0)))
         if not recs:
-            return
+            return None
         tracks = self.tracker.tracks(now)
         aims = np.full((len(recs), 2), np.nan)
         groups: list[np.ndarray] = []
@@ -677,22 +691,32 @@ class Daemon:
             members = task[1] if task is not None else ()
             groups.append(tracks.positions_m[np.isin(tracks.ids, members)] if len(members) else np.zeros((0, 2)))
         if len(tracks) == 0 and not tasks:
-            return  # nothing known to look at: leave the cameras as they are
+            return None  # nothing known to look at: leave the cameras as they are
         uav = np.array(xyz)
-        try:
-            bore = point_cameras(uav, self.scenario.camera, los=self.context.los, area=self.scenario.area,
-                                 picture_xy=tracks.positions_m, aims_xy=aims, groups_xy=groups,
-                                 search_xy=self.context.search_xy)
-        except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
-            _log.error("camera pointing failed: %s: %s", type(exc).__name__, exc)
+        scenario, context = self.scenario, self.context
+
+        def work() -> tuple[list[VehicleRecord], np.ndarray, np.ndarray]:  # off the loop: nothing here reads the daemon
+            bore = point_cameras(uav, scenario.camera, los=context.los, area=scenario.area, picture_xy=tracks.positions_m,
+                                 aims_xy=aims, groups_xy=groups, search_xy=context.search_xy)
+            return recs, bore, ground_aim(uav, bore, max_distance_m=scenario.camera.range_max_m)
+
+        return work
+
+    def _send_pointing(self, outcome: PlanOutcome) -> None:
+        """On the loop: the pointing computed; each camera still there and discovered is commanded."""
+        if outcome.error is not None:
+            _log.error("camera pointing failed: %s: %s", type(outcome.error).__name__, outcome.error)
             return
-        ground = ground_aim(uav, bore, max_distance_m=self.scenario.camera.range_max_m)
+        o = self.scenario.origin
+        recs, bore, ground = outcome.value
         for i, rec in enumerate(recs):
-            cc = self.cameras[rec.sysid]
+            cc = self.cameras.get(rec.sysid)
+            if cc is None or cc.method == "probing" or rec.lost or self.fleet.vehicles.get(rec.sysid) is not rec:
+                continue  # rebooted (probing again) or lost while it was computed
             if cc.method == "gimbal_v2":
                 last_yaw = cc.last_command[1] if cc.last_command is not None and len(cc.last_command) == 2 else 0.0
                 pitch, yaw = pitch_yaw_from_vectors(bore[i : i + 1], yaw_fallback_deg=[last_yaw])
-                msgs = cc.point_gimbal(float(pitch[0]), float(yaw[0]), pnow)
+                msgs = cc.point_gimbal(float(pitch[0]), float(yaw[0]), self.protocol_clock())
             else:
                 lat, lon, _ = enu_to_geodetic(float(ground[i, 0]), float(ground[i, 1]), 0.0, lat0_deg=o.lat_deg,
                                               lon0_deg=o.lon_deg, alt0_m=o.alt_m)

@@ -90,6 +90,9 @@ class PlanRunner(Protocol):
     def poll(self) -> None:
         """On the I/O loop: finish a plan that is done, then start the queued job."""
 
+    def sibling(self, name: str) -> PlanRunner:
+        """A new, idle runner of the same kind (``name``: its threads' name), for other work off the loop."""
+
     def close(self, *, wait_s: float = 0.0) -> bool:
         """Drop the queued job; wait at most ``wait_s`` for the running plan and finish it, else abandon it.
 
@@ -174,6 +177,9 @@ class InlinePlanRunner(_Runner):
     def _launch(self, label: str, work: Callable[[], Any]) -> None:
         self._done = _timed(label, work)
 
+    def sibling(self, name: str) -> InlinePlanRunner:
+        return InlinePlanRunner()
+
     def _take_done(self) -> PlanOutcome | None:
         done, self._done = self._done, None
         return done
@@ -205,6 +211,9 @@ class ThreadPlanRunner(_Runner):
         self._name = name
         self._future: Future[PlanOutcome] | None = None
         self.threads = 0
+
+    def sibling(self, name: str) -> ThreadPlanRunner:
+        return ThreadPlanRunner(name=name)
 
     def _launch(self, label: str, work: Callable[[], Any]) -> None:
         future: Future[PlanOutcome] = Future()
