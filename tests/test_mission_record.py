@@ -181,6 +181,22 @@ def test_an_upload_in_progress_is_kept_beside_the_verified_mission(tmp_path: Pat
     assert again.match(3, _download(_mission(dx=500)), skip_home=True) is None
 
 
+def test_a_batch_of_updates_is_written_once_at_its_end(tmp_path: Path) -> None:
+    path = tmp_path / "missions.json"
+    r = MissionRecord(path)
+    r.verified(1, _mission(), flavour="ardupilot")
+    with r.batch():  # a plan's uploads to ten aircraft: one write
+        for sysid in (1, 2, 3):
+            r.sent(sysid, _mission(dx=sysid), flavour="ardupilot")
+        with r.batch():  # nested: the outer one writes
+            r.sent(4, _mission(dx=4), flavour="px4")
+        assert [m.state for m in MissionRecord(path).missions(1)] == ["verified"] and not MissionRecord(path).missions(2)
+    again = MissionRecord(path)
+    assert sorted(again.aircraft) == [1, 2, 3, 4]
+    assert [m.state for m in again.missions(1)] == ["verified", "sent"] and again.missions(4)[0].flavour == "px4"
+    assert not list(tmp_path.glob(".missions.json.*"))
+
+
 def test_two_ground_stations_keep_each_others_aircraft(tmp_path: Path) -> None:
     path = tmp_path / "missions.json"
     one, two = MissionRecord(path), MissionRecord(path)

@@ -96,6 +96,7 @@ _SEPARATION_PERIOD_S = 1.0  # the live separation watch runs once a second (daem
 _SEPARATION_REPLAN_S = 10.0  # at most one separation re-plan per pair in this time (or the regroup period, if shorter)
 _INITIAL_LOSS_MARGIN_S = 10.0  # the plan's expected initial loss of a pair, plus this, is not warned about
 _FIRST_PLAN_WAIT_S = 30.0  # the separation watch waits for the first plan at most this long after the first attempt
+_FEED_LINES_PER_STEP = 1000  # track feed lines taken in one pass (a 5,000-target scan: five passes, ~20 ms each)
 _CAMERA_MIN_WALL_S = 0.1  # pointing commands: camera.gimbal.command_rate_hz on the daemon clock, at most 10 a wall second
 
 # a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
@@ -265,6 +266,8 @@ class Daemon:
         self.left_alone: set[int] = set()  # sysids flying an operator's mission, not planned for (take_over off)
         self.context = PlanningContext.from_scenario(scenario)
         self.runner: PlanRunner = runner if runner is not None else ThreadPlanRunner()
+        self._feed_backlog: list[tuple[bytes, str]] = []  # feed lines read, not yet taken in
+        self._held: list[tuple[VehicleRecord, list[Any]]] | None = None  # first messages of uploads, held for the record
         self.pointing: PlanRunner = self.runner.sibling("gcs-point")  # camera pointing, off the loop as plans are
         self.planner = planner
         self.plan: Plan | None = None
@@ -306,8 +309,11 @@ class Daemon:
             except OSError as exc:
                 _log.warning("track feed %s: %s", self.source.spec, exc)
                 lines = []
-            if lines:
-                self.ingest.feed(lines, now)
+            self._feed_backlog.extend(lines)
+            if self._feed_backlog:  # at most _FEED_LINES_PER_STEP a pass: a big scan is taken over a few passes
+                batch = self._feed_backlog[:_FEED_LINES_PER_STEP]
+                del self._feed_backlog[:_FEED_LINES_PER_STEP]
+                self.ingest.feed(batch, now)
         for ev in self.fleet.tick(pnow):
             self._on_event(ev)
         self._finish_jobs(pnow)
@@ -869,7 +875,7 @@ class Daemon:
         self.plans += 1
         self._plan_made_at = self.clock()
         ready = {rec.sysid for rec, _ in self.vehicle_states()}
-        uploads = 0
+        starts: list[tuple[VehicleRecord, list[MissionItem], tuple[float, float, float, str]]] = []
         upload_warnings: list[str] = []
         by_vehicle = plan.assignment.by_vehicle() if plan.assignment else {}
         circles = {c.group: c for c in plan.circles}
@@ -899,8 +905,15 @@ class Daemon:
             if rec.sysid in self.foreign:
                 _log.warning("sys %d: replacing the operator's mission of %d items", rec.sysid, self.foreign.pop(rec.sysid),
                              extra={"fields": {"event": "take_over", "sysid": rec.sysid}})
-            self._start_job(rec, items, key, pnow)
-            uploads += 1
+            starts.append((rec, items, key))
+        self._held = []
+        with self.record.batch():  # one write of the record file for the plan's uploads, before their first messages
+            for rec, items, key in starts:
+                self._start_job(rec, items, key, pnow)
+        held, self._held = self._held, None
+        for rec, msgs in held:
+            self.fleet.send_to(rec, msgs)
+        uploads = len(starts)
         warnings = [*plan.warnings, *upload_warnings]
         keys = {warning_key(w) for w in warnings}
         _log.info(
@@ -1112,7 +1125,11 @@ class Daemon:
         rec.job = job
         rec.last_upload = "uploading"
         self.record.sent(rec.sysid, job.items, flavour=job.flavour)
-        self.fleet.send_to(rec, job.start(pnow))
+        msgs = job.start(pnow)
+        if self._held is not None:
+            self._held.append((rec, msgs))  # sent once the record's batch is written
+        else:
+            self.fleet.send_to(rec, msgs)
 
     def _item_ahead(self, rec: VehicleRecord, items: list[MissionItem], first_seq: int) -> Callable[[], int]:
         """The MissionJob's ``pick_first``: the first transition item still ahead of the aircraft now."""

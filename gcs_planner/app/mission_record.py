@@ -39,13 +39,14 @@ from __future__ import annotations
 
 __all__ = ["MissionRecord", "RecordedMission", "default_record_path"]
 
+import contextlib
 import json
 import logging
 import math
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -110,6 +111,7 @@ class MissionRecord:
         self.path = path
         self._wallclock = wallclock
         self._write_error: str | None = None
+        self._deferred: set[int] | None = None  # inside batch(): the sysids to write at its end
         self.aircraft: dict[int, list[RecordedMission]] = self._read(warn=True) if path is not None else {}
 
     # ------------------------------------------------------------------ queries
@@ -141,6 +143,20 @@ class MissionRecord:
         self.aircraft[sysid] = [RecordedMission(state="verified", uploaded_utc=stamp, flavour=flavour, items=items)]
         self._write(sysid)
 
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Updates inside are written once, at the end (a plan's ten uploads: one write, not ten)."""
+        if self._deferred is not None:  # nested: the outer one writes
+            yield
+            return
+        self._deferred = set()
+        try:
+            yield
+        finally:
+            touched, self._deferred = self._deferred, None
+            if touched:
+                self._write(*sorted(touched))
+
     # ------------------------------------------------------------------ file
 
     def _stamp(self) -> str:
@@ -167,12 +183,16 @@ class MissionRecord:
                          extra={"fields": {"event": "mission_record_unreadable", "path": str(self.path), "problem": problem}})
         return {}
 
-    def _write(self, sysid: int) -> None:
-        """Merge ``sysid``'s entries into the file as it is now, atomically."""
+    def _write(self, *sysids: int) -> None:
+        """Merge these aircraft's entries into the file as it is now, atomically (inside :meth:`batch`: at its end)."""
         if self.path is None:
             return
+        if self._deferred is not None:
+            self._deferred.update(sysids)
+            return
         merged = self._read(warn=False)
-        merged[sysid] = self.aircraft.get(sysid, [])
+        for sysid in sysids:
+            merged[sysid] = self.aircraft.get(sysid, [])
         text = json.dumps(_encode(merged)) + "\n"  # no indent: the C encoder, about 10 times faster
         tmp: str | None = None
         try:

@@ -53,6 +53,8 @@ from .gmti import MAX_LINE_BYTES, Detection, ScanEnd, TrackFormatError, dwell_fr
 from .stanag4607 import DEFAULT_MAX_PACKET_BYTES, Problem, Stanag4607Decoder, scan_stream
 from .tracker import MultiTargetTracker
 
+_RCVBUF_BYTES = 4 << 20  # the UDP feed's receive buffer asked for (Linux caps it at net.core.rmem_max)
+
 _log = logging.getLogger(__name__)
 
 STANAG_PREFIX = "stanag4607+"
@@ -111,6 +113,10 @@ class _UdpSource(TrackSource):
             self.format = "stanag4607"
         self.max_datagram = max_datagram
         self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+        try:  # a scan of 5,000 targets is about 1.5 MB sent at once: more than the default buffer (208 KiB)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _RCVBUF_BYTES)
+        except OSError:
+            pass  # the system's limit (net.core.rmem_max) caps it anyway
         try:
             self.sock.bind((host, port))
         except OSError as exc:
