@@ -81,6 +81,8 @@ def main() -> None:
     parser.add_argument("--loss", type=float, default=0.1)
     parser.add_argument("--regroup", type=float, default=2.0)
     parser.add_argument("--no-cameras", action="store_true", help="daemon.point_cameras off")
+    parser.add_argument("--switch-ms", type=float, default=None,
+                        help="the interpreter's thread switch interval (sys.setswitchinterval; CPython's default 5 ms)")
     parser.add_argument("--observe", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)  # the heartbeat observer
     args = parser.parse_args()
     if args.observe:
@@ -219,6 +221,8 @@ class _Costs:
 
 
 def _stall(args: argparse.Namespace) -> None:
+    if args.switch_ms is not None:
+        sys.setswitchinterval(args.switch_ms / 1e3)
     from gcs_planner.mavlink.mission_job import MissionJob
     from gcs_planner.mavlink.mission_protocol import DownloadMachine
 

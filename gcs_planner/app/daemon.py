@@ -96,7 +96,9 @@ _SEPARATION_PERIOD_S = 1.0  # the live separation watch runs once a second (daem
 _SEPARATION_REPLAN_S = 10.0  # at most one separation re-plan per pair in this time (or the regroup period, if shorter)
 _INITIAL_LOSS_MARGIN_S = 10.0  # the plan's expected initial loss of a pair, plus this, is not warned about
 _FIRST_PLAN_WAIT_S = 30.0  # the separation watch waits for the first plan at most this long after the first attempt
-_FEED_LINES_PER_STEP = 1000  # track feed lines taken in one pass (a 5,000-target scan: five passes, ~20 ms each)
+_FEED_CHUNK_LINES = 200  # track feed lines are taken in chunks of this many ...
+_FEED_BUDGET_S = 0.03  # ... until a pass has spent this long on them (wall time), the rest in the next passes ...
+_FEED_BACKLOG_MAX = 50_000  # ... unless more than this many wait (ten 5,000-target scans): then all of them
 _CAMERA_MIN_WALL_S = 0.1  # pointing commands: camera.gimbal.command_rate_hz on the daemon clock, at most 10 a wall second
 
 # a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
@@ -310,10 +312,7 @@ class Daemon:
                 _log.warning("track feed %s: %s", self.source.spec, exc)
                 lines = []
             self._feed_backlog.extend(lines)
-            if self._feed_backlog:  # at most _FEED_LINES_PER_STEP a pass: a big scan is taken over a few passes
-                batch = self._feed_backlog[:_FEED_LINES_PER_STEP]
-                del self._feed_backlog[:_FEED_LINES_PER_STEP]
-                self.ingest.feed(batch, now)
+            self._take_feed(now)
         for ev in self.fleet.tick(pnow):
             self._on_event(ev)
         self._finish_jobs(pnow)
@@ -331,6 +330,22 @@ class Daemon:
             self._watch_separation(now)
         self._command_cameras(now, pnow)
         self.pointing.poll()
+
+    def _take_feed(self, now: float) -> None:
+        """Take in the track feed's lines read, for at most ``_FEED_BUDGET_S`` of this pass (wall time).
+
+        A 5,000-target scan costs the loop 100-300 ms to parse and track: spread over a few
+        passes, heartbeats and retries do not wait for it.  On a simulated protocol clock
+        (the lock-step tests) the budget never runs out: everything read is taken in.
+        """
+        t0 = self.protocol_clock()
+        backlog = self._feed_backlog
+        while backlog:
+            batch = backlog[:_FEED_CHUNK_LINES]
+            del backlog[:_FEED_CHUNK_LINES]
+            self.ingest.feed(batch, now)
+            if self.protocol_clock() - t0 >= _FEED_BUDGET_S and len(backlog) <= _FEED_BACKLOG_MAX:
+                break
 
     @property
     def speed_commands(self) -> dict[int, float]:
