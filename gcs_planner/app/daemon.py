@@ -922,10 +922,12 @@ class Daemon:
                              extra={"fields": {"event": "take_over", "sysid": rec.sysid}})
             starts.append((rec, items, key))
         self._held = []
-        with self.record.batch():  # one write of the record file for the plan's uploads, before their first messages
-            for rec, items, key in starts:
-                self._start_job(rec, items, key, pnow)
-        held, self._held = self._held, None
+        try:
+            with self.record.batch():  # one write of the record file for the plan's uploads, before their first messages
+                for rec, items, key in starts:
+                    self._start_job(rec, items, key, pnow)
+        finally:
+            held, self._held = self._held, None
         for rec, msgs in held:
             self.fleet.send_to(rec, msgs)
         uploads = len(starts)
