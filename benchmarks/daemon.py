@@ -136,6 +136,7 @@ def main() -> None:
                         break
                 if time.perf_counter() - t0 > 30:
                     raise SystemExit("a planning cycle took more than 30 s")
+                time.sleep(0.001)  # as the daemon's run() idles between passes (the plan is computed in another thread)
             done = time.perf_counter()
             tracks.append(len(daemon.plan.tracks) if daemon.plan else 0)
             ack_ms.append(1e3 * ((acked or done) - t0))
