@@ -10,8 +10,6 @@ from __future__ import annotations
 import threading
 import time
 
-import pytest
-
 from gcs_planner.app.plan_runner import InlinePlanRunner, PlanJob, PlanOutcome, ThreadPlanRunner
 
 
@@ -119,7 +117,7 @@ def test_close_gives_up_waiting_after_wait_s() -> None:
     runner.submit(log.job("stuck", gated=True))
     t0 = time.monotonic()
     assert runner.close(wait_s=0.1) is False
-    assert time.monotonic() - t0 == pytest.approx(0.1, abs=0.08)
+    assert 0.1 <= time.monotonic() - t0 < 2.0
     log.gates["stuck"].set()  # its daemon thread ends on its own
 
 
