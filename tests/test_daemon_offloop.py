@@ -116,6 +116,7 @@ def test_heartbeats_keep_their_pace_while_a_slow_plan_runs() -> None:
     daemon = Daemon(scenario, fleet, source, TrackIngest(scenario.origin, MultiTargetTracker(config.runtime.tracks.tracker)),
                     clock=lambda: sim.now_s, record=MissionRecord(None), planner=slow)
     lost_during: list[int] = []
+    notes: list[str] = []  # the live status's note while a plan is computed
     with SimThread(sim, speedup=1.0):
         try:
             end = time.monotonic() + 40.0
@@ -123,6 +124,7 @@ def test_heartbeats_keep_their_pace_while_a_slow_plan_runs() -> None:
                 daemon.step()
                 if daemon.runner.running is not None:
                     lost_during.extend(s for s, r in daemon.fleet.vehicles.items() if r.lost)
+                    notes.append(daemon.planning_note())
                 time.sleep(0.005)
         finally:
             daemon.close(grace_s=0.0)
@@ -131,6 +133,8 @@ def test_heartbeats_keep_their_pace_while_a_slow_plan_runs() -> None:
     assert daemon.plans >= 1 and daemon.plan_errors == 0
     assert all(r.job is not None for r in daemon.fleet.vehicles.values()), "the plan was applied: uploads started"
     assert not lost_during, "telemetry kept being read while the plan ran"
+    assert notes and notes[0].startswith("planning (") and any(n.endswith(" for 3 s") for n in notes), notes[-1]
+    assert daemon.planning_note() == ""
     t = np.array(observer.arrivals)
     for start, stop in spans:
         assert stop - start >= 4.0

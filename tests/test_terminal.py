@@ -30,6 +30,12 @@ def test_table_names_the_shared_and_idle_circles_and_never_prints_minus_zero() -
     assert "-0" not in text
     assert "201 tracks, 4 plan(s)" in text
     assert "plan warning" not in text  # no panel without warnings
+    assert "planning" not in text
+
+
+def test_the_title_says_while_a_plan_is_computed() -> None:
+    text = _render(status_table([_row(1, 0, (0, 0, 100), 0)], tracks=5000, plans=3, planning="planning (period) for 4 s"))
+    assert "5000 tracks, 3 plan(s), planning (period) for 4 s" in text
 
 
 def test_warnings_panel_shows_the_count_and_the_first_few() -> None:

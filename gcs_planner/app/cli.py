@@ -319,7 +319,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 def show() -> None:
                     view.update(status_table(daemon.status(), tracks=daemon.track_count(), plans=daemon.plans,
                                              warnings=daemon.current_warnings(),
-                                             separation=daemon.separation_warnings()))
+                                             separation=daemon.separation_warnings(),
+                                             planning=daemon.planning_note()))
 
                 daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(0.5, show))
         else:

@@ -272,6 +272,7 @@ class Daemon:
         self._held: list[tuple[VehicleRecord, list[Any]]] | None = None  # first messages of uploads, held for the record
         self.pointing: PlanRunner = self.runner.sibling("gcs-point")  # camera pointing, off the loop as plans are
         self.planner = planner
+        self._plan_started_s = -math.inf  # protocol clock at which the plan being computed began
         self.plan: Plan | None = None
         self.plans = 0
         self.plan_errors = 0
@@ -845,9 +846,17 @@ class Daemon:
             _log.debug("plan (%s) waits for the plan in progress (%s)", reason, running)
         self.runner.submit(PlanJob(label=reason, prepare=lambda: self._prepare_plan(reason), finish=self._apply_plan))
 
+    def planning_note(self) -> str:
+        """The plan being computed, for the live status: ``planning (period) for 4 s`` (wall time), or ""."""
+        running = self.runner.running
+        if running is None:
+            return ""
+        return f"planning ({running}) for {self.protocol_clock() - self._plan_started_s:.0f} s"
+
     def _prepare_plan(self, reason: str) -> Callable[[], _Planned] | None:
         """On the I/O loop, as the plan starts: its inputs, now; the work for the runner (None: no aircraft ready)."""
         now = self.clock()
+        self._plan_started_s = self.protocol_clock()
         pairs = self.vehicle_states()
         if not pairs:
             grounded = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.telemetry.snapshot().fixed_wing)

@@ -99,6 +99,7 @@ def status_table(
     max_warnings: int = 5,
     footer: str | None = None,
     separation: Sequence[str] = (),
+    planning: str = "",
 ) -> RenderableType:
     """The live per-vehicle table, the current plan warnings under it, and an optional footer line.
 
@@ -115,8 +116,12 @@ def status_table(
     separation : sequence of str
         The pairs predicted to lose separation (``Daemon.separation_warnings()``, soonest first),
         shown in red under the table, above the plan warnings, while the prediction lasts.
+    planning : str
+        The plan being computed (``Daemon.planning_note()``: ``planning (period) for 4 s``), shown
+        in the title; "" while none is.
     """
-    table = Table(title=f"{title}: {len(rows)} vehicle(s), {tracks} tracks, {plans} plan(s)", title_justify="left")
+    busy = f", {planning}" if planning else ""
+    table = Table(title=f"{title}: {len(rows)} vehicle(s), {tracks} tracks, {plans} plan(s){busy}", title_justify="left")
     for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload", "camera"):
         table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group", "camera") else "right")
     for r in rows:
