@@ -482,6 +482,7 @@ def test_a_link_silenced_for_10_s_is_lost_then_recovered_without_a_second_upload
     assert on_circle >= 1
 
 
+@pytest.mark.slow
 def test_a_planning_error_is_logged_and_the_daemon_plans_on(caplog: pytest.LogCaptureFixture) -> None:
     calls = []
 
@@ -500,6 +501,7 @@ def test_a_planning_error_is_logged_and_the_daemon_plans_on(caplog: pytest.LogCa
     assert all(isinstance(r.job, MissionJob) for r in daemon.fleet.vehicles.values())
 
 
+@pytest.mark.slow
 def test_an_aircraft_lost_while_its_plan_is_computed_is_not_uploaded_to(caplog: pytest.LogCaptureFixture) -> None:
     """Found lost while the planner ran (here: inside the planner, the inline runner's only 'meanwhile'): the plan is
     applied to the others, and the loss asks for the plan that leaves it out."""
