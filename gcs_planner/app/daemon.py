@@ -1,11 +1,25 @@
 """The ground-station daemon: discover aircraft, ingest tracks, re-plan, upload.
 
-One loop, one thread.  Each :meth:`Daemon.step` reads every MAVLink link and
-the track feed (bounded, never blocking), advances every protocol machine,
-and when a plan is due builds one with the same
-:func:`~gcs_planner.planning.pipeline.build_plan` as ``gcs-planner plan``,
-then starts a :class:`~gcs_planner.mavlink.mission_job.MissionJob` for every
-aircraft whose mission changed.
+One I/O loop, and plans off it.  Each :meth:`Daemon.step` reads every MAVLink
+link and the track feed (bounded, never blocking), advances every protocol
+machine, and when a plan is due hands it to the :mod:`plan runner <.plan_runner>`,
+which builds it with the same :func:`~gcs_planner.planning.pipeline.build_plan`
+as ``gcs-planner plan`` in a worker thread while the loop goes on
+(heartbeats, telemetry, upload retries, the live status).  The step that
+finds the plan done applies it: it starts a
+:class:`~gcs_planner.mavlink.mission_job.MissionJob` for every aircraft whose
+mission changed, and logs the plan and its warnings.
+
+One plan at a time: a plan falling due while one is computed waits for it,
+and takes its inputs (tracks, aircraft, the previous plan) when it starts, so
+the newest tracks win; several falling due meanwhile make one plan.  An
+aircraft that stopped being ready while its plan was computed (lost,
+rebooted and reading its mission, its position stale, left alone) is not
+uploaded to ("sys N: no longer ready since plan M began ...", event
+``plan_stale``); the event that made it so asks for the next plan, which
+leaves it out.  A planning error is logged and the daemon goes on.  At
+shutdown a plan still being computed is abandoned (nothing is uploaded from
+it).
 
 A plan is due every ``planner.regroup_period_s`` and on events: a vehicle
 joins, is lost, recovers or reboots, or the number of tracks changes by more
@@ -50,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from .mission_record import MissionRecord
+from .plan_runner import PlanJob, PlanOutcome, PlanRunner, ThreadPlanRunner
 from .separation_watch import SeparationWatch, WatchEvent
 from .speed_demand import DEFAULT_SPEED, SpeedDemands
 from ..mavlink.fleet import Fleet, FleetEvent, VehicleRecord
@@ -81,6 +96,9 @@ _SEPARATION_PERIOD_S = 1.0  # the live separation watch runs once a second (daem
 _SEPARATION_REPLAN_S = 10.0  # at most one separation re-plan per pair in this time (or the regroup period, if shorter)
 _INITIAL_LOSS_MARGIN_S = 10.0  # the plan's expected initial loss of a pair, plus this, is not warned about
 _FIRST_PLAN_WAIT_S = 30.0  # the separation watch waits for the first plan at most this long after the first attempt
+_FEED_CHUNK_LINES = 200  # track feed lines are taken in chunks of this many ...
+_FEED_BUDGET_S = 0.03  # ... until a pass has spent this long on them (wall time), the rest in the next passes ...
+_FEED_BACKLOG_MAX = 50_000  # ... unless more than this many wait (ten 5,000-target scans): then all of them
 _CAMERA_MIN_WALL_S = 0.1  # pointing commands: camera.gimbal.command_rate_hz on the daemon clock, at most 10 a wall second
 
 # a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
@@ -209,6 +227,14 @@ class Daemon:
     record : MissionRecord, optional
         What this ground station uploaded, across restarts; by default one in
         memory (only this run's uploads are its own).
+    runner : PlanRunner, optional
+        Where plans are computed: by default a :class:`~.plan_runner.ThreadPlanRunner`
+        (off the I/O loop); the lock-step tests pass an
+        :class:`~.plan_runner.InlinePlanRunner`.  Camera pointing runs on a
+        runner of the same kind (:meth:`~.plan_runner.PlanRunner.sibling`).
+    planner : callable, optional
+        :func:`~gcs_planner.planning.pipeline.build_plan` (its signature); tests
+        pass a slow one.
     """
 
     def __init__(
@@ -224,6 +250,8 @@ class Daemon:
         plan_out: Path | None = None,
         plan_writer: Callable[[Path, Plan], None] | None = None,
         record: MissionRecord | None = None,
+        runner: PlanRunner | None = None,
+        planner: Callable[..., Plan] = build_plan,
     ) -> None:
         self.scenario = scenario
         self.fleet = fleet
@@ -239,6 +267,12 @@ class Daemon:
         self.foreign: dict[int, int] = {}  # sysid -> items of the operator's mission found on it, until replaced
         self.left_alone: set[int] = set()  # sysids flying an operator's mission, not planned for (take_over off)
         self.context = PlanningContext.from_scenario(scenario)
+        self.runner: PlanRunner = runner if runner is not None else ThreadPlanRunner()
+        self._feed_backlog: list[tuple[bytes, str]] = []  # feed lines read, not yet taken in
+        self._held: list[tuple[VehicleRecord, list[Any]]] | None = None  # first messages of uploads, held for the record
+        self.pointing: PlanRunner = self.runner.sibling("gcs-point")  # camera pointing, off the loop as plans are
+        self.planner = planner
+        self._plan_started_s = -math.inf  # protocol clock at which the plan being computed began
         self.plan: Plan | None = None
         self.plans = 0
         self.plan_errors = 0
@@ -278,8 +312,8 @@ class Daemon:
             except OSError as exc:
                 _log.warning("track feed %s: %s", self.source.spec, exc)
                 lines = []
-            if lines:
-                self.ingest.feed(lines, now)
+            self._feed_backlog.extend(lines)
+            self._take_feed(now)
         for ev in self.fleet.tick(pnow):
             self._on_event(ev)
         self._finish_jobs(pnow)
@@ -287,7 +321,8 @@ class Daemon:
             self._measure_radii(pnow)
         self.ingest.flush(now)
         if self._plan_due(now):
-            self._plan(now, pnow)
+            self._request_plan(now)
+        self.runner.poll()  # a plan done is applied here, on the loop
         if now >= self._next_phase_s:
             self._next_phase_s = now + _PHASE_PERIOD_S
             self._keep_phases(pnow)
@@ -295,6 +330,23 @@ class Daemon:
             self._next_separation_s = now + _SEPARATION_PERIOD_S
             self._watch_separation(now)
         self._command_cameras(now, pnow)
+        self.pointing.poll()
+
+    def _take_feed(self, now: float) -> None:
+        """Take in the track feed's lines read, for at most ``_FEED_BUDGET_S`` of this pass (wall time).
+
+        A 5,000-target scan costs the loop 100-300 ms to parse and track: spread over a few
+        passes, heartbeats and retries do not wait for it.  On a simulated protocol clock
+        (the lock-step tests) the budget never runs out: everything read is taken in.
+        """
+        t0 = self.protocol_clock()
+        backlog = self._feed_backlog
+        while backlog:
+            batch = backlog[:_FEED_CHUNK_LINES]
+            del backlog[:_FEED_CHUNK_LINES]
+            self.ingest.feed(batch, now)
+            if self.protocol_clock() - t0 >= _FEED_BUDGET_S and len(backlog) <= _FEED_BACKLOG_MAX:
+                break
 
     @property
     def speed_commands(self) -> dict[int, float]:
@@ -408,8 +460,13 @@ class Daemon:
     def shutdown(self, *, grace_s: float = 5.0) -> None:
         """Finish uploads in progress (at most ``grace_s``), abandon the rest.
 
-        Aircraft keep whatever mission they have; nothing is disarmed.
+        Aircraft keep whatever mission they have; nothing is disarmed.  A plan
+        still being computed is abandoned: no upload starts from it.
         """
+        running = self.runner.running
+        if not self.runner.close(wait_s=0.0):
+            _log.info("shutdown: the plan in progress (%s) is abandoned; the aircraft keep their missions", running)
+        self.pointing.close(wait_s=0.0)
         end = self.protocol_clock() + grace_s
         for rec in self.fleet.vehicles.values():
             if rec.job is not None and not rec.job.done:
@@ -616,12 +673,22 @@ class Daemon:
         The pointing is the Monte Carlo's (:func:`point_cameras` over the current
         tracks, each aircraft's task from the latest plan); sent as Gimbal v2
         pitch and earth-frame yaw, or as a region of interest where the boresight
-        meets the ground.
+        meets the ground.  It is computed off the loop, as plans are (the
+        daemon's ``pointing`` runner); while one pointing is computed the next
+        is not asked for, so the rate drops to what the computation allows,
+        and the commands go out, on the loop, when it is done.
         """
         if now < self._next_camera_s or pnow - self._camera_wall_s < _CAMERA_MIN_WALL_S:
             return
+        if self.pointing.running is not None:
+            return  # the last one is still being computed
         self._next_camera_s = now + 1.0 / self.scenario.camera.gimbal.command_rate_hz
         self._camera_wall_s = pnow
+        self.pointing.submit(PlanJob(label="pointing", prepare=lambda: self._prepare_pointing(now),
+                                     finish=self._send_pointing))
+
+    def _prepare_pointing(self, now: float) -> Callable[[], tuple[list[VehicleRecord], np.ndarray, np.ndarray]] | None:
+        """On the loop: the aircraft to point and what they look at; the computation (None: nothing to point)."""
         o = self.scenario.origin
         recs, xyz = [], []
         for rec in sorted(self.fleet.vehicles.values(), key=lambda r: r.sysid):
@@ -634,7 +701,7 @@ class Daemon:
             recs.append(rec)
             xyz.append((float(e), float(n), max(home_above_origin + snap.alt_rel_m, 1.0)))
         if not recs:
-            return
+            return None
         tracks = self.tracker.tracks(now)
         aims = np.full((len(recs), 2), np.nan)
         groups: list[np.ndarray] = []
@@ -646,22 +713,32 @@ class Daemon:
             members = task[1] if task is not None else ()
             groups.append(tracks.positions_m[np.isin(tracks.ids, members)] if len(members) else np.zeros((0, 2)))
         if len(tracks) == 0 and not tasks:
-            return  # nothing known to look at: leave the cameras as they are
+            return None  # nothing known to look at: leave the cameras as they are
         uav = np.array(xyz)
-        try:
-            bore = point_cameras(uav, self.scenario.camera, los=self.context.los, area=self.scenario.area,
-                                 picture_xy=tracks.positions_m, aims_xy=aims, groups_xy=groups,
-                                 search_xy=self.context.search_xy)
-        except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
-            _log.error("camera pointing failed: %s: %s", type(exc).__name__, exc)
+        scenario, context = self.scenario, self.context
+
+        def work() -> tuple[list[VehicleRecord], np.ndarray, np.ndarray]:  # off the loop: nothing here reads the daemon
+            bore = point_cameras(uav, scenario.camera, los=context.los, area=scenario.area, picture_xy=tracks.positions_m,
+                                 aims_xy=aims, groups_xy=groups, search_xy=context.search_xy)
+            return recs, bore, ground_aim(uav, bore, max_distance_m=scenario.camera.range_max_m)
+
+        return work
+
+    def _send_pointing(self, outcome: PlanOutcome) -> None:
+        """On the loop: the pointing computed; each camera still there and discovered is commanded."""
+        if outcome.error is not None:
+            _log.error("camera pointing failed: %s: %s", type(outcome.error).__name__, outcome.error)
             return
-        ground = ground_aim(uav, bore, max_distance_m=self.scenario.camera.range_max_m)
+        o = self.scenario.origin
+        recs, bore, ground = outcome.value
         for i, rec in enumerate(recs):
-            cc = self.cameras[rec.sysid]
+            cc = self.cameras.get(rec.sysid)
+            if cc is None or cc.method == "probing" or rec.lost or self.fleet.vehicles.get(rec.sysid) is not rec:
+                continue  # rebooted (probing again) or lost while it was computed
             if cc.method == "gimbal_v2":
                 last_yaw = cc.last_command[1] if cc.last_command is not None and len(cc.last_command) == 2 else 0.0
                 pitch, yaw = pitch_yaw_from_vectors(bore[i : i + 1], yaw_fallback_deg=[last_yaw])
-                msgs = cc.point_gimbal(float(pitch[0]), float(yaw[0]), pnow)
+                msgs = cc.point_gimbal(float(pitch[0]), float(yaw[0]), self.protocol_clock())
             else:
                 lat, lon, _ = enu_to_geodetic(float(ground[i, 0]), float(ground[i, 1]), 0.0, lat0_deg=o.lat_deg,
                                               lon0_deg=o.lon_deg, alt0_m=o.alt_m)
@@ -756,50 +833,84 @@ class Daemon:
             )
         return out
 
-    def _plan(self, now: float, pnow: float) -> None:
+    def _request_plan(self, now: float) -> None:
+        """A plan is due: hand it to the runner (started now when none runs, else after the one running)."""
         reason = self._pending_event or "period"
         self._pending_event = None
         self._last_plan_at = now
         if self._first_plan_attempt == -math.inf:
             self._first_plan_attempt = now
         self._next_plan = now + self.scenario.planner.regroup_period_s
+        running = self.runner.running
+        if running is not None:
+            _log.debug("plan (%s) waits for the plan in progress (%s)", reason, running)
+        self.runner.submit(PlanJob(label=reason, prepare=lambda: self._prepare_plan(reason), finish=self._apply_plan))
+
+    def planning_note(self) -> str:
+        """The plan being computed, for the live status: ``planning (period) for 4 s`` (wall time), or ""."""
+        running = self.runner.running
+        if running is None:
+            return ""
+        return f"planning ({running}) for {self.protocol_clock() - self._plan_started_s:.0f} s"
+
+    def _prepare_plan(self, reason: str) -> Callable[[], _Planned] | None:
+        """On the I/O loop, as the plan starts: its inputs, now; the work for the runner (None: no aircraft ready)."""
+        now = self.clock()
+        self._plan_started_s = self.protocol_clock()
         pairs = self.vehicle_states()
         if not pairs:
             grounded = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.telemetry.snapshot().fixed_wing)
             hint = f"; {grounded} on the ground or without a fix (--takeoff flies those on the ground)" if grounded else ""
             _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)%s", reason, hint)
             self._next_plan = now + min(5.0, self.scenario.planner.regroup_period_s)
-            return
+            return None
         tracks = self.tracker.tracks(now)
         self._tracks_at_plan = len(tracks)
         rng = np.random.default_rng([self.scenario.planner.seed, self.plans])
         flown = {None if rec.circle is None else rec.circle[:4] for rec, _ in pairs}  # each on its own layer
         flown_shared = next(iter(flown)) if self.plan is None and len(pairs) > 1 and len(flown) == 1 else None
-        try:
-            plan = build_plan(
-                tracks,
-                [v for _, v in pairs],
-                self.scenario,
-                rng=rng,
-                clock=time.perf_counter,
-                context=self.context,
-                previous=self.plan,
-                flown_shared=flown_shared,
-            )
-        except Exception as exc:  # noqa: BLE001 - a running daemon keeps running; the error is logged
+        vehicles = [v for _, v in pairs]
+        scenario, context, previous, planner = self.scenario, self.context, self.plan, self.planner
+
+        def work() -> _Planned:  # off the loop: nothing here reads or writes the daemon
+            plan = planner(tracks, vehicles, scenario, rng=rng, clock=time.perf_counter, context=context,
+                           previous=previous, flown_shared=flown_shared)
+            return _Planned(pairs=pairs, plan=plan, started_s=now)
+
+        return work
+
+    def _apply_plan(self, outcome: PlanOutcome) -> None:
+        """On the I/O loop, as a plan is done: start the uploads, log it and its warnings, write its JSON.
+
+        An aircraft planned for that is no longer ready (lost, rebooted and reading its
+        mission, without a usable position, left alone) is not uploaded to: the event
+        that made it so asks for a new plan (module docstring).
+        """
+        reason = outcome.label
+        if outcome.error is not None:
+            exc = outcome.error
             self.plan_errors += 1
             _log.error("planning failed (%s): %s: %s", reason, type(exc).__name__, exc)
             return
+        done: _Planned = outcome.value
+        plan, pairs = done.plan, done.pairs
+        pnow = self.protocol_clock()
         self.plan = plan
         self.plans += 1
-        self._plan_made_at = now
-        uploads = 0
+        self._plan_made_at = self.clock()
+        ready = {rec.sysid for rec, _ in self.vehicle_states()}
+        starts: list[tuple[VehicleRecord, list[MissionItem], tuple[float, float, float, str]]] = []
         upload_warnings: list[str] = []
         by_vehicle = plan.assignment.by_vehicle() if plan.assignment else {}
         circles = {c.group: c for c in plan.circles}
         for rec, vs in pairs:
             a = by_vehicle.get(rec.sysid)
             if a is None:
+                continue
+            if rec.sysid not in ready or self.fleet.vehicles.get(rec.sysid) is not rec:
+                _log.info("sys %d: no longer ready since plan %d began %.1f s ago (lost, without a usable position or "
+                          "reading its mission): not uploaded to", rec.sysid, self.plans, self._plan_made_at - done.started_s,
+                          extra={"fields": {"event": "plan_stale", "plan": self.plans, "sysid": rec.sysid}})
                 continue
             c = replace(circles[a.group_id], altitude_m=plan.altitudes_m.get(rec.sysid, circles[a.group_id].altitude_m))
             rec.assigned_group = a.group_id
@@ -818,8 +929,17 @@ class Daemon:
             if rec.sysid in self.foreign:
                 _log.warning("sys %d: replacing the operator's mission of %d items", rec.sysid, self.foreign.pop(rec.sysid),
                              extra={"fields": {"event": "take_over", "sysid": rec.sysid}})
-            self._start_job(rec, items, key, pnow)
-            uploads += 1
+            starts.append((rec, items, key))
+        self._held = []
+        try:
+            with self.record.batch():  # one write of the record file for the plan's uploads, before their first messages
+                for rec, items, key in starts:
+                    self._start_job(rec, items, key, pnow)
+        finally:
+            held, self._held = self._held, None
+        for rec, msgs in held:
+            self.fleet.send_to(rec, msgs)
+        uploads = len(starts)
         warnings = [*plan.warnings, *upload_warnings]
         keys = {warning_key(w) for w in warnings}
         _log.info(
@@ -1031,7 +1151,11 @@ class Daemon:
         rec.job = job
         rec.last_upload = "uploading"
         self.record.sent(rec.sysid, job.items, flavour=job.flavour)
-        self.fleet.send_to(rec, job.start(pnow))
+        msgs = job.start(pnow)
+        if self._held is not None:
+            self._held.append((rec, msgs))  # sent once the record's batch is written
+        else:
+            self.fleet.send_to(rec, msgs)
 
     def _item_ahead(self, rec: VehicleRecord, items: list[MissionItem], first_seq: int) -> Callable[[], int]:
         """The MissionJob's ``pick_first``: the first transition item still ahead of the aircraft now."""
@@ -1128,6 +1252,15 @@ def _group_word(group: int) -> str:
     """``g3``, ``shared``, ``idle`` (the plan log line's assignments)."""
     label = group_label(group)
     return f"g{label}" if label.lstrip("-").isdigit() else label
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Planned:
+    """A plan and what it was planned from: the aircraft (records and states) and when it began (daemon clock, s)."""
+
+    pairs: list[tuple[VehicleRecord, VehicleState]]
+    plan: Plan
+    started_s: float
 
 
 class _LapSamples:
