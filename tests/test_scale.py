@@ -179,3 +179,24 @@ def test_a_cluster_too_large_for_a_dense_matrix_gets_the_same_assignment_sparse(
     assert len(dense[0]) > 400
     assert np.array_equal(dense[0], sparse[0])
     np.testing.assert_allclose(dense[1], sparse[1], rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_an_aircraft_keeping_its_mission_is_predicted_on_its_circle() -> None:
+    """Map 13 of the sweep's 70-building, 90 degree cell (seed 8128): at 240 s the planner kept vehicle 3 on its
+    mission to keep it apart from vehicle 1's new circle on the same layer, predicting vehicle 3 flying straight
+    on; it went on round its circle and met vehicle 1 head on 43 s later, 1.5 m apart.  Predicted on its circle,
+    keeping it is seen not to help, and the closest approach of the map is tens of metres."""
+    import argparse
+
+    from gcs_planner.config.loader import load_config
+    from gcs_planner.sim import cli as sim_cli
+    from gcs_planner.sim.montecarlo import run_map
+
+    parser = argparse.ArgumentParser()
+    sim_cli.add_montecarlo_parser(parser.add_subparsers())
+    args = parser.parse_args(["montecarlo", "--buildings", "70", "--fov", "90", "--minutes", "5", "--seed", "8128"])
+    scenario, settings = sim_cli.run_settings(args, load_config(ROOT / "configs" / "paper.yaml"))
+    result = run_map(scenario, settings, 13, clock=time.perf_counter)
+    assert result.separation is not None
+    assert result.separation.min_separation_m > 15.0, result.separation

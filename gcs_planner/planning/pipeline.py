@@ -254,7 +254,8 @@ def build_plan(
                 warnings.append(f"vehicle {tr.vehicle_id}: the {tr.method} transition did not reach its circle")
 
         t0 = clock()
-        safety = _separate(assignment.assignments, transitions, circle_of, by_id, scenario, planned, grouping, ctx, layout_kind, warnings)
+        safety = _separate(assignment.assignments, transitions, circle_of, by_id, scenario, planned, grouping, ctx, layout_kind, warnings,
+                           flying=_flying(previous))
         transitions = safety.transitions
         circles = tuple(safety.circles.get(c.group, c) for c in circles)
         refused |= safety.refused
@@ -557,8 +558,13 @@ def _separate(
     ctx: PlanningContext,
     layout_kind: str,
     warnings: list[str],
+    flying: Mapping[int, tuple[LoiterCircle, tuple[int, int] | None]] | None = None,
 ) -> _Safety:
     """Clearance over buildings, altitude layers and the separation check (:mod:`.separation`).
+
+    ``flying``: the circle (at its altitude) and shared slot of the mission each aircraft flies now
+    (:func:`_flying`, the previous plan's); an aircraft that keeps its current mission is predicted on
+    it, onto its circle and round it, and without one flying on as it is.
 
     Each leg's floor is the tallest building under it plus ``planner.clearance_m``
     (:mod:`.clearance`); a transition whose floor is above its aircraft's envelope
@@ -728,13 +734,30 @@ def _separate(
 
     loitering_close: set[tuple[int, int]] = set()
 
+    flying = flying or {}
+    kept_paths: dict[int, Transition] = {}
+
+    def kept_transition(k: int) -> Transition:
+        """The path of vehicle ``k`` on the mission it flies now: onto its current circle (then round it)."""
+        if k not in kept_paths:
+            kept_paths[k] = plan_transition(vehicles[k], flying[vehicles[k].id][0], frames[k], planner.transition,
+                                            wind_m_s=vehicle_wind(vehicles[k], planner))
+        return kept_paths[k]
+
     def paths_of(trs: Sequence[Transition], kept: frozenset[int]) -> Any:
-        """The predicted paths; ``kept``: indices of vehicles that keep their current missions, flying on as they are."""
+        """The predicted paths; ``kept``: indices of vehicles that keep their current missions: on the circle of the
+        mission they fly (``flying``), or flying on as they are when it is not known."""
         paths = predict_paths(trs, flown, starts, alts, climb_rate_m_s=sep.climb_rate_m_s, sample_period_s=sep.sample_period_s)
         if kept:
             xyz = paths.xyz_m.copy()
             for k in kept:
                 v = vehicles[k]
+                if v.id in flying:
+                    own = predict_paths([kept_transition(k)], [flying[v.id][0]], starts[k:k + 1], starts[k:k + 1],
+                                        climb_rate_m_s=sep.climb_rate_m_s, sample_period_s=sep.sample_period_s,
+                                        horizon_s=float(paths.t_s[-1]))
+                    xyz[k] = own.xyz_m[0, : xyz.shape[1]]
+                    continue
                 xyz[k, :, 0] = v.position_m[0] + v.speed_m_s * math.cos(v.course_rad) * paths.t_s
                 xyz[k, :, 1] = v.position_m[1] + v.speed_m_s * math.sin(v.course_rad) * paths.t_s
                 xyz[k, :, 2] = starts[k]
@@ -758,14 +781,26 @@ def _separate(
             replace(p, conflict_at_s=w.conflict_at_s) if p.conflict_at_s is None and w.conflict_at_s is not None else p
             for p, w in zip(rep.pairs, wide.pairs, strict=True)
         ))
-        # loiters last beyond the lap predicted: on one layer, circles that come close meet sooner or later
-        gaps = loiter_gaps_m(np.array([c.center_m for c in flown], dtype=float), np.array([c.radius_m for c in flown], dtype=float),
-                             alts, loiter_slots, vertical_m=sep.vertical_m)
+        # loiters last beyond the lap predicted: on one layer, circles that come close meet sooner or later (a
+        # vehicle keeping its current mission loiters on that mission's circle, at the altitude it flies)
+        centers = np.array([c.center_m for c in flown], dtype=float)
+        radii = np.array([c.radius_m for c in flown], dtype=float)
+        z, slots = alts.copy(), list(loiter_slots)
+        unknown = set()
+        for k in kept:
+            if vehicles[k].id in flying:
+                c, slot = flying[vehicles[k].id]
+                centers[k], radii[k], z[k], slots[k] = c.center_m, c.radius_m, starts[k], slot
+            else:
+                unknown.add(k)
+        gaps = loiter_gaps_m(centers, radii, z, slots, vertical_m=sep.vertical_m)
         joined = {tr.vehicle_id: float(tr.join_time_s) for tr in trs}
+        for k in kept:
+            joined[vehicles[k].id] = float(kept_transition(k).join_time_s) if k not in unknown else 0.0
         pairs = []
         for p in rep.pairs:
             i, j = vids.index(p.vehicles[0]), vids.index(p.vehicles[1])
-            if p.conflict_at_s is None and gaps[i, j] < sep.horizontal_m + sep.share_layer_margin_m and not {i, j} & kept:
+            if p.conflict_at_s is None and gaps[i, j] < sep.horizontal_m + sep.share_layer_margin_m and not {i, j} & unknown:
                 loitering_close.add(p.vehicles)
                 p = replace(p, conflict_at_s=max(joined[p.vehicles[0]], joined[p.vehicles[1]]),
                             min_horizontal_m=min(p.min_horizontal_m, float(gaps[i, j])))
@@ -880,6 +915,22 @@ def _separate(
                 f"({sep.horizontal_m:g} m horizontally, {sep.vertical_m:g} m vertically): predicted apart in {p.initial_loss_s:.0f} s"
             )
     return _Safety(altitudes_m=altitudes, transitions=tuple(new_transitions), circles=circles, refused=refused, report=report)
+
+
+def _flying(previous: Plan | None) -> dict[int, tuple[LoiterCircle, tuple[int, int] | None]]:
+    """The circle (at the altitude planned) and shared slot of each aircraft's mission in ``previous``: what an
+    aircraft that keeps its current mission goes on flying."""
+    if previous is None or previous.assignment is None:
+        return {}
+    circles = {c.group: c for c in previous.circles}
+    out: dict[int, tuple[LoiterCircle, tuple[int, int] | None]] = {}
+    for a in previous.assignment.assignments:
+        c = circles.get(a.group_id)
+        if c is None or a.vehicle_id not in previous.missions:
+            continue
+        alt = previous.altitudes_m.get(a.vehicle_id, c.altitude_m)
+        out[a.vehicle_id] = (replace(c, altitude_m=alt), (a.slot, a.n_sharing) if a.n_sharing > 1 else None)
+    return out
 
 
 def _part_soonest(
