@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -319,11 +319,24 @@ def test_a_replan_moves_the_circle_uploaded_verified_and_flown_without_leaving_a
 SILENCE_S = 10.0  # wall s: twice the ground station's heartbeat timeout (link.heartbeat_timeout_s, wall time)
 
 
-def _latest_circle(flight: Flight) -> tuple[tuple[float, float], float]:
-    """Centre and radius of the newest plan's circle for this aircraft (the one it flies: unchanged circles are kept)."""
-    docs = flight.wait_for(lambda: flight.plans(run=-1), 120.0, "a plan of the ground station running now")
-    c = flight.circle(docs[-1])
-    return (float(c["center_m"][0]), float(c["center_m"][1])), float(c["radius_m"])
+def _on_latest_circle(flight: Flight, tolerance: float, settled_s: float | None = None,
+                      ) -> Callable[[], tuple[tuple[float, float], float] | None]:
+    """A predicate for :meth:`Flight.wait_for`: the newest plan's circle once the aircraft flies it.
+
+    The circle is read again on every poll: a plan made while the aircraft is on its way may move
+    the circle (and upload it), and the aircraft then settles on the new one, not on the one first read.
+    ``settled_s`` asks for every position of that many seconds inside the band, not just the newest.
+    """
+    def predicate() -> tuple[tuple[float, float], float] | None:
+        docs = flight.plans(run=-1)
+        if not docs:
+            return None
+        c = flight.circle(docs[-1])
+        center, radius = (float(c["center_m"][0]), float(c["center_m"][1])), float(c["radius_m"])
+        ok = (flight.on_circle(center, radius, tolerance) if settled_s is None
+              else flight.settled_on_circle(center, radius, tolerance, settled_s))
+        return (center, radius) if ok else None
+    return predicate
 
 
 def test_the_operators_mission_found_at_start_was_replaced_and_logged(flight: Flight) -> None:
@@ -342,9 +355,9 @@ def test_a_link_silenced_for_10_s_is_lost_then_recovered_and_nothing_is_uploaded
     from gcs_planner.tools.faultproxy import Faults
 
     sysid = flight.ap.sysid
-    center, radius = _latest_circle(flight)
     # settled on it: not in the band on the way from a radius the radius loop just corrected (ArduPlane, 166 m to 150 m)
-    flight.wait_for(lambda: flight.settled_on_circle(center, radius, 0.10, 20.0), TAKEOFF_TIMEOUT_S, "the aircraft on its circle")
+    center, radius = flight.wait_for(_on_latest_circle(flight, 0.10, settled_s=20.0), TAKEOFF_TIMEOUT_S,
+                                     "the aircraft settled on its newest circle")
     run = len(flight.runs) - 1
     wall0, t0_s = time.time(), flight.now_s()
     flight.proxy.set_faults(to_target=Faults(loss=1.0), to_client=Faults(loss=1.0))
@@ -376,8 +389,7 @@ def test_a_link_silenced_for_10_s_is_lost_then_recovered_and_nothing_is_uploaded
 def test_a_restarted_ground_station_adopts_the_mission_it_finds(flight: Flight) -> None:
     """Last in the module: a new gcs-planner process recognises its predecessor's mission from the mission record."""
     sysid = flight.ap.sysid
-    center, radius = _latest_circle(flight)
-    flight.wait_for(lambda: flight.on_circle(center, radius, 0.15), TAKEOFF_TIMEOUT_S, "the aircraft on its circle")
+    center, radius = flight.wait_for(_on_latest_circle(flight, 0.15), TAKEOFF_TIMEOUT_S, "the aircraft on its newest circle")
     t0_s = flight.now_s()
     flight.restart_daemon()
     run = len(flight.runs) - 1
