@@ -10,6 +10,7 @@ instead of a traceback::
     ├── PlanningError        the planner cannot produce a plan from valid input
     ├── LinkError            a MAVLink link cannot be opened or used
     │   └── SigningKeyError  a MAVLink 2 signing key cannot be loaded
+    ├── ControlError         an operator's control request cannot be carried out
     └── SitlError            the built-in simulator cannot start or run
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 __all__ = [
     "ConfigError",
     "ConfigProblem",
+    "ControlError",
     "GcsPlannerError",
     "InputError",
     "LinkError",
@@ -96,3 +98,7 @@ class SigningKeyError(LinkError):
 
 class SitlError(GcsPlannerError):
     """The built-in simulator cannot start or run (bad settings, ports in use)."""
+
+
+class ControlError(GcsPlannerError):
+    """An operator's control request (the web page's controls) names no such aircraft or track, or is not allowed."""

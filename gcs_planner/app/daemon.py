@@ -63,10 +63,12 @@ from typing import Any
 
 import numpy as np
 
+from .controls import ControlQueue, ControlRequest
 from .mission_record import MissionRecord
 from .plan_runner import PlanJob, PlanOutcome, PlanRunner, ThreadPlanRunner
 from .separation_watch import SeparationWatch, WatchEvent
 from .speed_demand import DEFAULT_SPEED, SpeedDemands
+from ..errors import ControlError
 from ..mavlink.fleet import Fleet, FleetEvent, VehicleRecord
 from ..mavlink.gimbal import CameraControl
 from ..geo import enu_to_geodetic, geodetic_to_enu
@@ -194,6 +196,8 @@ class VehicleStatus:
     camera_method: str = ""  # "probing", "gimbal_v2", "roi" ("" before discovery)
     camera: str = ""  # one line: method, last command, the attitude the mount reports
     position_note: str = ""  # why its position is not planned with ("position stale for 3.4 s", "GPS fix lost (2-D)"); "" when fresh
+    control: str = "planner"  # "planner": planned for; "operator": set aside (an operator took it over, or the page did)
+    control_note: str = ""  # why it is set aside: "mode changed to LOITER by someone else", "set aside from web ..."
 
 
 WIND_TIMEOUT_S = 10.0
@@ -297,11 +301,16 @@ class Daemon:
         self._next_separation_s = -math.inf
         self._plan_made_at = -math.inf  # daemon clock of the latest plan (its expected initial losses count from it)
         self._first_plan_attempt = -math.inf
+        self.controls = ControlQueue()  # operator controls from other threads (the web page), carried out in step()
+        self.paused = False  # planning paused by an operator: no plans, no uploads
+        self.set_aside: dict[int, str] = {}  # sysid -> why: aircraft an operator holds, not planned for or uploaded to
+        self.excluded_tracks: set[int] = set()  # track ids an operator left out of planning
 
     # ------------------------------------------------------------------ loop
 
     def step(self) -> None:
         """One pass: links, tracks, machines, and a plan when one is due."""
+        self.controls.drain(self._control)
         pnow = self.protocol_clock()
         now = self.clock()
         for ev in self.fleet.poll(pnow):
@@ -781,6 +790,8 @@ class Daemon:
         return False
 
     def _plan_due(self, now: float) -> bool:
+        if self.paused:
+            return False
         due = self._plan_time_due(now)
         return due and not self._awaiting_position()
 
@@ -806,6 +817,8 @@ class Daemon:
             snap = rec.telemetry.snapshot()
             if rec.lost or not snap.fixed_wing or not rec.position.usable or rec.sysid in self.left_alone:
                 continue  # a stale position or a lost GPS fix: not planned for (the fleet warned, once)
+            if rec.sysid in self.set_aside:
+                continue  # an operator holds it
             if any(isinstance(m, DownloadMachine) for m in rec.machines):
                 continue  # reading the mission it already flies: one transfer at a time
             airborne = snap.armed and snap.alt_rel_m > self.options.airborne_alt_m
@@ -866,6 +879,8 @@ class Daemon:
             return None
         tracks = self.tracker.tracks(now)
         self._tracks_at_plan = len(tracks)
+        if self.excluded_tracks and len(tracks):
+            tracks = tracks.subset(~np.isin(tracks.ids, np.fromiter(self.excluded_tracks, np.int64)))
         rng = np.random.default_rng([self.scenario.planner.seed, self.plans])
         flown = {None if rec.circle is None else rec.circle[:4] for rec, _ in pairs}  # each on its own layer
         flown_shared = next(iter(flown)) if self.plan is None and len(pairs) > 1 and len(flown) == 1 else None
@@ -1209,6 +1224,76 @@ class Daemon:
             for note in res.notes:
                 _log.warning("sys %d: %s", rec.sysid, note)
 
+    # ------------------------------------------------------------------ operator
+
+    def _control(self, req: ControlRequest) -> str:
+        """Carry out one operator control request on the loop (:mod:`.controls`); its answer, logged."""
+        who = f" from {req.source}" if req.source else ""
+        fields: dict[str, Any] = {"event": "control", "action": req.action, "source": req.source}
+        if req.action in ("pause", "resume"):
+            if self.paused == (req.action == "pause"):
+                answer = f"planning already {'paused' if self.paused else 'running'}"
+            elif req.action == "pause":
+                self.paused = True
+                answer = "planning paused: no plans and no uploads until resumed; the aircraft fly what they have"
+            else:
+                self.paused = False
+                self._pending_event = "resumed"
+                answer = "planning resumed"
+            _log.warning("control%s: %s", who, answer, extra={"fields": {**fields, "paused": self.paused}})
+            return answer
+        if req.action in ("set_aside", "release"):
+            assert req.sysid is not None
+            fields["sysid"] = req.sysid
+            rec = self.fleet.vehicles.get(req.sysid)
+            if rec is None:
+                known = ", ".join(str(v) for v in sorted(self.fleet.vehicles)) or "none yet"
+                raise ControlError(f"sysid: no aircraft sys {req.sysid} (heard: {known})")
+            if req.action == "set_aside":
+                if req.sysid in self.set_aside:
+                    return f"sys {req.sysid} already set aside ({self.set_aside[req.sysid]})"
+                self.set_aside_vehicle(rec, f"set aside{who}", fields=fields)
+                return f"sys {req.sysid} set aside: not planned for, nothing uploaded to it"
+            if req.sysid not in self.set_aside:
+                return f"sys {req.sysid} is not set aside"
+            self.release_vehicle(rec, f"released{who}", fields=fields)
+            return f"sys {req.sysid} released: planned for again"
+        assert req.track_id is not None
+        fields["track_id"] = req.track_id
+        if req.action == "exclude_track":
+            if req.track_id in self.excluded_tracks:
+                return f"track {req.track_id} already excluded"
+            if not np.any(self.tracker.tracks(self.clock()).ids == req.track_id):
+                raise ControlError(f"track_id: no track {req.track_id} now")
+            self.excluded_tracks.add(req.track_id)
+            answer = f"track {req.track_id} excluded from planning"
+        else:
+            if req.track_id not in self.excluded_tracks:
+                return f"track {req.track_id} is not excluded"
+            self.excluded_tracks.discard(req.track_id)
+            answer = f"track {req.track_id} planned for again"
+        self._pending_event = f"track {req.track_id} {'excluded' if req.action == 'exclude_track' else 'included'}"
+        _log.warning("control%s: %s", who, answer, extra={"fields": fields})
+        return answer
+
+    def set_aside_vehicle(self, rec: VehicleRecord, why: str, *, fields: dict[str, Any] | None = None) -> None:
+        """Stop planning for ``rec`` (an operator holds it): its upload in progress abandoned, the others re-planned."""
+        self.set_aside[rec.sysid] = why
+        if rec.job is not None and not rec.job.done:
+            rec.job.abandon(self.protocol_clock())
+        self._pending_event = f"sys {rec.sysid} set aside"
+        _log.warning("sys %d: %s: set aside, nothing uploaded to it until released; the others re-planned", rec.sysid, why,
+                     extra={"fields": {**(fields or {}), "event": (fields or {}).get("event", "set_aside"),
+                                       "sysid": rec.sysid, "why": why}})
+
+    def release_vehicle(self, rec: VehicleRecord, why: str, *, fields: dict[str, Any] | None = None) -> None:
+        """Plan for ``rec`` again: the next plan (asked for now) gives it a mission when it has none of ours."""
+        self.set_aside.pop(rec.sysid, None)
+        self._pending_event = f"sys {rec.sysid} released"
+        _log.warning("sys %d: %s: planned for again", rec.sysid, why,
+                     extra={"fields": {**(fields or {}), "event": (fields or {}).get("event", "released"),
+                                       "sysid": rec.sysid, "why": why}})
+
     # ------------------------------------------------------------------ status
 
     def status(self) -> list[VehicleStatus]:
@@ -1230,7 +1315,8 @@ class Daemon:
                               lost=rec.lost, planned=snap.fixed_wing, position_m=pos, group=rec.assigned_group,
                               circle_distance_m=dist, last_upload=rec.last_upload,
                               camera_method=cc.method if cc is not None else "", camera=cc.describe() if cc is not None else "",
-                              position_note=note)
+                              position_note=note, control="operator" if rec.sysid in self.set_aside else "planner",
+                              control_note=self.set_aside.get(rec.sysid, ""))
             )
         return rows
 
