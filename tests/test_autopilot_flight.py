@@ -256,17 +256,30 @@ def test_do_change_speed_is_accepted_flown_and_lapses_on_a_mode_change(flight: F
 
         # the lapse: a mode change away and back (ArduPlane LOITER, PX4 Hold), the demand not sent again
         away, back = ("LOITER", "AUTO") if flavour == "arduplane" else ("AUTO.LOITER", "AUTO.MISSION")
+        wall_away = time.time()
         assert command(*set_mode_command(flav, away)).ok, flight.context()
         if flavour == "arduplane":  # refused outside AUTO and GUIDED
             refused = command(mav2.MAV_CMD_DO_CHANGE_SPEED, (0.0, demand, -1.0, 0.0, 0.0, 0.0, 0.0))
             assert not refused.ok and refused.result == mav2.MAV_RESULT_FAILED, (refused, flight.context())
+        # an operator's override (README "Operator overrides"): this link is another ground station's, so the
+        # planner sets the aircraft aside within 2 s of the mode change ...
+        aside = flight.wait_for(lambda: [r for r in flight.events("operator_set_aside") if r["t"] >= wall_away
+                                         and r["sysid"] == sysid], 10.0, "the aircraft set aside")[0]
+        assert aside["t"] - wall_away <= 2.0 and away in aside["why"], (aside, flight.context())
+        wall_back = time.time()
         assert command(*set_mode_command(flav, back)).ok, flight.context()
+        # ... and takes it back when it flies the planner's mission in the planner's mode again: read, matched
+        released = flight.wait_for(lambda: [r for r in flight.events("operator_release") if r["t"] >= wall_back
+                                            and r["sysid"] == sysid], 20.0, "the aircraft released")[0]
+        uploads = [r for r in flight.events("upload") if r["t"] >= wall_away]
+        assert not uploads, (uploads, flight.context())
         t2 = flight.now_s()
         lapsed = (lambda: (a := airspeed(t2)) is not None and abs(a - base) <= 1.0) if flavour == "arduplane" else \
                  (lambda: (a := airspeed(t2)) is not None and a >= (held + base) / 2.0 + 0.2)
         assert pump(until=lapsed, autopilot_s=40.0), (base, demand, hud[-6:], flight.context())
         print(f"{flavour}: VFR_HUD {base:.1f} m/s; DO_CHANGE_SPEED {demand:.0f} accepted, {held:.1f} m/s after "
-              f"{t_flown:.1f} s; {away} and back to {back}: {airspeed(t2):.1f} m/s after {flight.now_s() - t2:.1f} s (lapsed)")
+              f"{t_flown:.1f} s; {away} and back to {back}: {airspeed(t2):.1f} m/s after {flight.now_s() - t2:.1f} s (lapsed); "
+              f"set aside {aside['t'] - wall_away:.2f} s after {away}, released {released['t'] - wall_back:.2f} s after {back}")
     finally:
         link.close()
     flight.wait_for(lambda: flight.heartbeats() and flight.in_auto(flight.heartbeats()[-1]), 30.0, "back in AUTO")
@@ -348,7 +361,9 @@ def test_the_operators_mission_found_at_start_was_replaced_and_logged(flight: Fl
     assert [(r["items"], r["take_over"]) for r in found] == [(n, True)], (found, flight.context())
     assert [(r["level"], r["message"]) for r in taken] == [("warning", f"sys {sysid}: replacing the operator's mission of {n} items")], \
         (taken, flight.context())
-    assert found[0]["t"] <= taken[0]["t"] <= upload["t"] and not flight.events("adopted", run=0), flight.context()
+    # not adopted before it was replaced (later ones are the planner's own mission, read back after an override)
+    adopted = [r for r in flight.events("adopted", run=0) if r["t"] <= upload["t"]]
+    assert found[0]["t"] <= taken[0]["t"] <= upload["t"] and not adopted, flight.context()
 
 
 def test_a_link_silenced_for_10_s_is_lost_then_recovered_and_nothing_is_uploaded_again(flight: Flight) -> None:

@@ -222,13 +222,17 @@ def test_daemon_sends_the_demand_again_after_a_mode_change_drops_it(caplog: pyte
     assert sysid not in daemon.speed_commands  # the daemon saw it lapse ...
     sent_before = daemon.speed_demands.demands.get(sysid)
     assert sent_before is None  # ... and sends nothing while it is not in AUTO
+    assert daemon.set_aside.get(sysid, "").startswith("mode changed to LOITER")  # an operator's override
     ap.set_mode(MODES["AUTO"])
-    _run(sim, daemon, 4.0)
-    assert sysid in daemon.speed_commands, "sent again once back in AUTO"
+    for _ in range(20):  # back on the planner's mission in AUTO: read, released, re-planned, the demand sent again
+        _run(sim, daemon, 1.0)
+        if sysid in daemon.speed_commands:
+            break
+    assert sysid in daemon.speed_commands and sysid not in daemon.set_aside, "sent again once back in AUTO"
     assert ap.speed_m_s == pytest.approx(daemon.speed_commands[sysid])
     lapsed = [r for r in caplog.records if "lapsed" in r.getMessage() and f"sys {sysid}:" in r.getMessage()]
     assert len(lapsed) == 1, [r.getMessage() for r in lapsed]
-    # the other aircraft were not disturbed: their demands stayed in force, not re-sent
+    # the others were re-planned while it was set aside and again when it came back: each holds its demand
     for j, other in enumerate(sysids[1:], start=1):
         assert sim.autopilots[j].speed_m_s == pytest.approx(daemon.speed_commands[other])
 

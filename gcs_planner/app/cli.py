@@ -332,12 +332,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         else:
             def log_status() -> None:
                 for r in daemon.status():
-                    log.info("sys %d %s %s %s group %s last upload: %s; camera: %s", r.sysid, r.mode, "LOST" if r.lost else "ok",
+                    log.info("sys %d %s %s %s group %s last upload: %s; camera: %s", r.sysid, r.mode,
+                             "LOST" if r.lost else ("operator" if r.control == "operator" else "ok"),
                              "no fix" if r.position_m is None else nums(r.position_m, sep=","),
                              "-" if r.group is None else group_label(r.group), r.last_upload or "-", r.camera or "-",
                              extra={"fields": {"event": "status", "sysid": r.sysid, "mode": r.mode, "lost": r.lost,
                                                "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload,
-                                               "camera_method": r.camera_method, "camera": r.camera}})
+                                               "camera_method": r.camera_method, "camera": r.camera,
+                                               "control": r.control}})
 
             daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(10.0, log_status))
             log_status()  # and each aircraft's state at the end

@@ -65,6 +65,7 @@ import numpy as np
 
 from .controls import ControlQueue, ControlRequest
 from .mission_record import MissionRecord
+from .overrides import PLANNER_MODES, OverrideWatch, Seen, Verdict
 from .plan_runner import PlanJob, PlanOutcome, PlanRunner, ThreadPlanRunner
 from .separation_watch import SeparationWatch, WatchEvent
 from .speed_demand import DEFAULT_SPEED, SpeedDemands
@@ -101,6 +102,7 @@ _FIRST_PLAN_WAIT_S = 30.0  # the separation watch waits for the first plan at mo
 _FEED_CHUNK_LINES = 50  # track feed lines are taken in chunks of this many ...
 _FEED_BUDGET_S = 0.02  # ... until a pass has spent this long on them (wall time), the rest in the next passes ...
 _FEED_BACKLOG_MAX = 50_000  # ... unless more than this many wait (ten 5,000-target scans): then all of them
+_OVERRIDE_PERIOD_S = 0.2  # each aircraft's mode and mission are judged for an operator's override this often (protocol clock)
 _CAMERA_MIN_WALL_S = 0.1  # pointing commands: camera.gimbal.command_rate_hz on the daemon clock, at most 10 a wall second
 
 # a number, and the word before it when that word makes the number an identity (vehicle 3, group 2, sys 1)
@@ -305,6 +307,9 @@ class Daemon:
         self.paused = False  # planning paused by an operator: no plans, no uploads
         self.set_aside: dict[int, str] = {}  # sysid -> why: aircraft an operator holds, not planned for or uploaded to
         self.excluded_tracks: set[int] = set()  # track ids an operator left out of planning
+        self.overrides = OverrideWatch()  # who flies each aircraft: the planner, an operator (noticed), the page
+        self._next_override_s = -math.inf
+        self._override_jobs: dict[int, int] = {}  # sysid -> id() of the mission job last seen by the override watch
 
     # ------------------------------------------------------------------ loop
 
@@ -326,6 +331,9 @@ class Daemon:
         for ev in self.fleet.tick(pnow):
             self._on_event(ev)
         self._finish_jobs(pnow)
+        if pnow >= self._next_override_s:
+            self._next_override_s = pnow + _OVERRIDE_PERIOD_S
+            self._watch_overrides(pnow)
         if self.options.radius_loop.enabled:
             self._measure_radii(pnow)
         self.ingest.flush(now)
@@ -606,6 +614,16 @@ class Daemon:
             self._discover_camera(rec)
         if ev.kind == "mission_downloaded" and rec is not None:
             self._adopt_onboard(rec)
+            if rec.sysid in self.set_aside:
+                skip_home = rec.telemetry.snapshot().flavour != "px4"
+                ours = self.record.match(rec.sysid, rec.onboard_mission or (), skip_home=skip_home) is not None
+                self._act_on(rec, self.overrides.downloaded(rec.sysid, ours=ours))
+            return
+        if ev.kind == "mission_download_failed":
+            self.overrides.download_failed(ev.sysid)
+            return
+        if ev.kind == "operator_command" and rec is not None:
+            self._act_on(rec, self.overrides.operator_command(rec.sysid, ev.detail, self.protocol_clock()))
             return
         if ev.kind in ("lost", "position_lost") and not self.options.replan_on_loss:
             return
@@ -872,8 +890,11 @@ class Daemon:
         self._plan_started_s = self.protocol_clock()
         pairs = self.vehicle_states()
         if not pairs:
-            grounded = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.telemetry.snapshot().fixed_wing)
+            aside = sum(1 for r in self.fleet.vehicles.values() if not r.lost and r.sysid in self.set_aside)
+            grounded = sum(1 for r in self.fleet.vehicles.values()
+                           if not r.lost and r.telemetry.snapshot().fixed_wing and r.sysid not in self.set_aside)
             hint = f"; {grounded} on the ground or without a fix (--takeoff flies those on the ground)" if grounded else ""
+            hint += f"; {aside} set aside (an operator flies it)" if aside else ""
             _log.info("plan skipped (%s): no aircraft ready (airborne with a position fix)%s", reason, hint)
             self._next_plan = now + min(5.0, self.scenario.planner.regroup_period_s)
             return None
@@ -1276,9 +1297,49 @@ class Daemon:
         _log.warning("control%s: %s", who, answer, extra={"fields": fields})
         return answer
 
+    def _watch_overrides(self, pnow: float) -> None:
+        """Judge every aircraft heard for an operator's override, or its end (:mod:`.overrides`)."""
+        for rec in list(self.fleet.vehicles.values()):
+            if rec.lost or rec.sysid in self.left_alone:
+                continue
+            snap = rec.telemetry.snapshot()
+            if not snap.fixed_wing:
+                continue
+            # ours under way, or done since the last look (an upload at 10x speed-up takes less than a look's period)
+            busy = (rec.job is not None and not rec.job.done) or any(
+                isinstance(m, (DownloadMachine, _Deferred)) for m in rec.machines)
+            job_id = id(rec.job) if rec.job is not None else 0
+            busy = busy or self._override_jobs.get(rec.sysid, 0) != job_id
+            self._override_jobs[rec.sysid] = job_id
+            seen = Seen(mode=snap.mode, armed=snap.armed, ours=rec.uploaded_key is not None, busy=busy,
+                        mission_total=snap.mission_total, mission_id=snap.mission_id, mission_reports=snap.mission_reports)
+            self._act_on(rec, self.overrides.observe(rec.sysid, seen, pnow))
+
+    def _act_on(self, rec: VehicleRecord, verdict: Verdict | None) -> None:
+        """Carry out an override verdict: set aside, read the mission, release, or say it stays set aside."""
+        if verdict is None:
+            return
+        fields = {"event": f"operator_{verdict.kind}", "sysid": rec.sysid, "why": verdict.why}
+        if verdict.kind == "set_aside":
+            self.set_aside_vehicle(rec, verdict.why, fields=fields)
+        elif verdict.kind == "release":
+            self.release_vehicle(rec, verdict.why, fields=fields)
+        elif verdict.kind == "check":
+            _log.info("sys %d: %s", rec.sysid, verdict.why, extra={"fields": fields})
+            pnow = self.protocol_clock()
+            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid,
+                                 own_system=self.fleet.own_sysid, rtt=rec.rtt)
+            rec.machines.append(dl)
+            self.fleet.send_to(rec, dl.start(pnow))
+        else:
+            _log.warning("sys %d: %s", rec.sysid, verdict.why, extra={"fields": fields})
+
     def set_aside_vehicle(self, rec: VehicleRecord, why: str, *, fields: dict[str, Any] | None = None) -> None:
         """Stop planning for ``rec`` (an operator holds it): its upload in progress abandoned, the others re-planned."""
         self.set_aside[rec.sysid] = why
+        by = "control" if (fields or {}).get("event") == "control" else "operator"
+        if self.overrides.aside_by(rec.sysid) != by:
+            self.overrides.set_aside(rec.sysid, by)
         if rec.job is not None and not rec.job.done:
             rec.job.abandon(self.protocol_clock())
         self._pending_event = f"sys {rec.sysid} set aside"
@@ -1289,6 +1350,9 @@ class Daemon:
     def release_vehicle(self, rec: VehicleRecord, why: str, *, fields: dict[str, Any] | None = None) -> None:
         """Plan for ``rec`` again: the next plan (asked for now) gives it a mission when it has none of ours."""
         self.set_aside.pop(rec.sysid, None)
+        self.overrides.release(rec.sysid)
+        if rec.telemetry.snapshot().mode not in PLANNER_MODES:
+            rec.uploaded_key = None  # released from the page out of the planner's mode: the next plan uploads and flies it
         self._pending_event = f"sys {rec.sysid} released"
         _log.warning("sys %d: %s: planned for again", rec.sysid, why,
                      extra={"fields": {**(fields or {}), "event": (fields or {}).get("event", "released"),

@@ -130,6 +130,8 @@ def status_table(
             state += " (not fixed wing: ignored)"
         elif r.position_note and not r.lost:
             state += f" (not planned for: {r.position_note})"
+        if r.control == "operator":
+            state += " operator"  # set aside: someone else flies it (README, "Operator overrides")
         pos = nums(r.position_m) if r.position_m else "no fix"
         dist = num(r.circle_distance_m, "+.0f") if r.circle_distance_m is not None else "-"
         group = "-" if r.group is None else group_label(r.group)

@@ -39,7 +39,8 @@ from .vehicle import CommandMachine, PositionCheck, VehicleState, position_check
 M = mavlink2
 _log = logging.getLogger(__name__)
 
-EventKind = Literal["discovered", "lost", "recovered", "rebooted", "mission_downloaded", "position_lost", "position_back"]
+EventKind = Literal["discovered", "lost", "recovered", "rebooted", "mission_downloaded", "mission_download_failed",
+                    "position_lost", "position_back", "operator_command"]
 
 _TELEMETRY = (  # (message id, rate Hz)
     (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
@@ -65,6 +66,7 @@ def _signed_frame(msg: MavMessage) -> bool:
 class FleetEvent:
     kind: EventKind
     sysid: int
+    detail: str = ""  # operator_command: what and from where ("MISSION_COUNT from udp:127.0.0.1:14550")
 
 
 def _message_name(msg_id: int) -> str:
@@ -342,6 +344,7 @@ class Fleet:
                 events.append(FleetEvent(kind="mission_downloaded", sysid=rec.sysid))
             elif isinstance(m, DownloadMachine) and m.result is not None:
                 _log.warning("sys %d: mission download failed: %s", rec.sysid, m.result.reason)
+                events.append(FleetEvent(kind="mission_download_failed", sysid=rec.sysid))
         rec.machines = keep
         return events
 

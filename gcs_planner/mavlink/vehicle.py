@@ -147,6 +147,8 @@ class Telemetry:
     gps_fix_s: float = -math.inf  # the latest GPS_RAW_INT (-inf: none since discovery or the last reboot)
     had_fix: bool = False  # a 3-D fix was reported since discovery or the last reboot
     climb_m_s: float = 0.0  # vertical speed, up positive (GLOBAL_POSITION_INT vz, NED cm/s, negated)
+    mission_id: int = 0  # MISSION_CURRENT.mission_id: the on-board mission's opaque id (0: not supported, or none)
+    mission_reports: int = 0  # MISSION_CURRENT messages received (since discovery)
 
 
 @dataclass(slots=True)
@@ -187,6 +189,8 @@ class VehicleState:
     wind_m_s: tuple[float, float] | None = None
     wind_received_s: float = -math.inf
     climb_m_s: float = 0.0
+    mission_id: int = 0
+    mission_reports: int = 0
 
     @property
     def flavour(self) -> str:
@@ -244,6 +248,8 @@ class VehicleState:
             gps_fix_s=self.gps_fix_s,
             had_fix=self.had_fix,
             climb_m_s=self.climb_m_s,
+            mission_id=self.mission_id,
+            mission_reports=self.mission_reports,
         )
 
 
@@ -291,6 +297,8 @@ def _on_home(v: VehicleState, msg: MavMessage, now_s: float) -> bool:
 def _on_mission_current(v: VehicleState, msg: MavMessage, now_s: float) -> bool:
     v.mission_seq = int(msg.seq)
     v.mission_total = int(getattr(msg, "total", 0) or 0)
+    v.mission_id = int(getattr(msg, "mission_id", 0) or 0)
+    v.mission_reports += 1
     return False
 
 
