@@ -11,6 +11,7 @@ instead of a traceback::
     ├── LinkError            a MAVLink link cannot be opened or used
     │   └── SigningKeyError  a MAVLink 2 signing key cannot be loaded
     ├── ControlError         an operator's control request cannot be carried out
+    ├── WebError             the live web map cannot start (address in use, a bad --web-token file)
     └── SitlError            the built-in simulator cannot start or run
 """
 
@@ -26,6 +27,7 @@ __all__ = [
     "PlanningError",
     "SigningKeyError",
     "SitlError",
+    "WebError",
 ]
 
 from dataclasses import dataclass
@@ -102,3 +104,7 @@ class SitlError(GcsPlannerError):
 
 class ControlError(GcsPlannerError):
     """An operator's control request (the web page's controls) names no such aircraft or track, or is not allowed."""
+
+
+class WebError(GcsPlannerError):
+    """The live web map cannot start: its address cannot be bound, or its token file is missing or empty."""

@@ -20,6 +20,7 @@ __all__ = [
     "SeparationSettings",
     "SigningKeySpec",
     "TrackSettings",
+    "WebSettings",
     "TrackerSettings",
     "TransitionSettings",
 ]
@@ -719,3 +720,15 @@ class DaemonSettings:
     mission_record: str | None = None
     radius_correction: bool = True
     point_cameras: bool = True
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WebSettings:
+    """The live web map (``web:`` in the config; :mod:`gcs_planner.web`).
+
+    ``tile_url``: a map tile URL template (``https://tile.example/{z}/{x}/{y}.png``)
+    drawn under the map for users who have a tile server; None (the default):
+    no tiles, the page loads nothing from anywhere but the planner.
+    """
+
+    tile_url: str | None = None

@@ -91,12 +91,13 @@ FULL["daemon"] = {"verify_uploads": False, "replan_track_change": 0.5, "replan_o
                   "upload_timeout_s": 2, "upload_retries": 3, "upload_attempts": 2, "take_over": False,
                   "mission_record": "state/missions.json", "radius_correction": False,
                   "point_cameras": False}
+FULL["web"] = {"tile_url": "https://tiles.example/{z}/{x}/{y}.png"}
 
 SECTIONS = [
     ("origin",), ("area",), ("airframe",), ("camera",), ("camera", "gimbal"), ("planner",), ("planner", "grouping"), ("planner", "loiter"),
     ("planner", "transition"), ("planner", "transition", "tree"), ("planner", "assignment"), ("planner", "missions"),
     ("planner", "missions", "landing"), ("planner", "separation"), ("sitl",), ("sitl", "wind"), ("sitl", "targets"),
-    ("sitl", "gmti"), ("link",), ("tracks",), ("tracks", "tracker"), ("daemon",),
+    ("sitl", "gmti"), ("link",), ("tracks",), ("tracks", "tracker"), ("daemon",), ("web",),
 ]
 
 
@@ -128,7 +129,8 @@ def test_full_config_writes_every_key_the_schema_knows(tmp_path: Path, section: 
 def _settings_of(cfg) -> list[object]:
     s, rt, p = cfg.scenario, cfg.runtime, cfg.scenario.planner
     return [s.origin, s.area, s.airframe, s.camera, s.camera.gimbal, p, p.grouping, p.loiter, p.transition, p.assignment, p.missions,
-            p.landing, p.fence, rt.sitl, rt.sitl.targets, rt.sitl.gmti, rt.link, rt.tracks, rt.tracks.tracker, rt.daemon]
+            p.landing, p.fence, rt.sitl, rt.sitl.targets, rt.sitl.gmti, rt.link, rt.tracks, rt.tracks.tracker, rt.daemon,
+            rt.web]
 
 
 def test_every_key_reaches_its_settings_field(tmp_path: Path) -> None:

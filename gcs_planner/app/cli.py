@@ -190,6 +190,31 @@ def _add_run_options(p: argparse.ArgumentParser, *, required: bool) -> None:
                    help="the planning clock runs K times wall time (for a simulator run with --speedup K); with "
                    "--clock feed, its rate between feed records (default 1)")
     p.add_argument("-v", "--verbose", action="count", default=0)
+    _add_web_options(p)
+
+
+def _add_web_options(p: argparse.ArgumentParser) -> None:
+    """``--web [HOST:PORT]``, ``--web-token FILE``, ``--web-control`` (README, "Live web map")."""
+    p.add_argument("--web", nargs="?", const="127.0.0.1:8080", default=None, metavar="HOST:PORT",
+                   help="serve the live map at HOST:PORT (default 127.0.0.1:8080; port 0: any free port)")
+    p.add_argument("--web-token", metavar="FILE", help="the file holding the web map's token (default: a generated "
+                   "one when a token is needed: a non-loopback address or --web-control)")
+    p.add_argument("--web-control", action="store_true", help="let the page pause and resume planning, set aircraft "
+                   "aside and exclude tracks (a token is required)")
+
+
+def _open_web(args: argparse.Namespace) -> Any:
+    """The web map of ``--web``, bound (None without it); a generated token is printed once, on stderr."""
+    if args.web is None:
+        if args.web_token or args.web_control:
+            raise _CliError("--web-token and --web-control need --web [HOST:PORT]")
+        return None
+    from .web_map import open_web_map  # noqa: PLC0415  (aiohttp only with --web)
+
+    web = open_web_map(address=args.web, token_file=args.web_token, control=args.web_control)
+    if web.generated:
+        print(f"gcs-planner: web map token (shown once): {web.server.token}\ngcs-planner: open {web.url}", file=sys.stderr)
+    return web
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -236,6 +261,7 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="demo-out", metavar="DIR", help="summary, plot and plans (default ./demo-out)")
     demo.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr")
     demo.add_argument("-v", "--verbose", action="count", default=0)
+    _add_web_options(demo)
     demo.set_defaults(func=_cmd_demo)
 
     from ..sim.cli import add_montecarlo_parser, run_montecarlo  # noqa: PLC0415  (keeps the CLI's import light)
@@ -298,6 +324,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     clock_kind = args.clock or "wall"
     if clock_kind == "feed" and not args.tracks:
         raise _CliError("--clock feed needs a track feed (--tracks)")
+    web = _open_web(args)
+    try:
+        return _run_daemon(args, web, speedup, clock_kind)
+    finally:
+        if web is not None:
+            web.stop()
+
+
+def _run_daemon(args: argparse.Namespace, web: Any, speedup: float, clock_kind: str) -> int:
     config = load_config(args.config)
     live = sys.stdout.isatty() and not args.json_log
     console = make_console() if live else None
@@ -313,6 +348,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         sysid=args.sysid,
         clock=make_clock(clock_kind, speedup=speedup),
     )
+    if web is not None:
+        web.attach(daemon, source="daemon", tile_url=config.runtime.web.tile_url)
     stop, restore = _stop_flag()
     end = time.monotonic() + args.duration if args.duration else math.inf
     log = logging.getLogger("gcs_planner.app.daemon")
@@ -328,7 +365,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                                              separation=daemon.separation_warnings(),
                                              planning=daemon.planning_note()))
 
-                daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(0.5, show))
+                daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_with_web(web, _every(0.5, show)))
         else:
             def log_status() -> None:
                 for r in daemon.status():
@@ -339,7 +376,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                                                "position_m": r.position_m, "group": r.group, "last_upload": r.last_upload,
                                                "camera_method": r.camera_method, "camera": r.camera}})
 
-            daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_every(10.0, log_status))
+            daemon.run(lambda: stop.is_set() or time.monotonic() >= end, on_step=_with_web(web, _every(10.0, log_status)))
             log_status()  # and each aircraft's state at the end
     finally:
         daemon.close()
@@ -397,6 +434,18 @@ def _cmd_setup_signing(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else 1
 
 
+def _with_web(web: Any, fn: Callable[[], None]) -> Callable[[], None]:
+    """``fn``, then the web map's publisher (when there is one), on every pass of the loop."""
+    if web is None:
+        return fn
+
+    def step() -> None:
+        fn()
+        web.publisher()
+
+    return step
+
+
 def _every(period_s: float, fn: Callable[[], None]) -> Callable[[], None]:
     last = [-math.inf]
 
@@ -419,12 +468,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     console = make_console()
     setup_logging(json_lines=args.json_log, console=console if live else None, verbose=args.verbose)
     log = logging.getLogger("gcs_planner.app.demo")
+    web = _open_web(args)
     stop, restore = _stop_flag()
     view: Live | None = None
     next_minute = [60.0]
     last_draw = [-math.inf]
 
+    def on_daemon(daemon: Any) -> Callable[[], None] | None:
+        return None if web is None else web.attach(daemon, source="demo", tile_url=config.runtime.web.tile_url)
+
     def progress(p: DemoProgress) -> None:
+        if web is not None and web.publisher is not None:
+            web.publisher.add_visible(p.sim_s, p.visible_now)
         line = _demo_progress_line(p, args.speedup)
         if view is not None:
             now = time.monotonic()
@@ -442,11 +497,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         if live:
             with Live(console=console, refresh_per_second=4, transient=False) as view:
                 result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                                  should_stop=stop.is_set, on_progress=progress)
+                                  should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon)
         else:
             result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                              should_stop=stop.is_set, on_progress=progress)
+                              should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon)
     finally:
+        if web is not None:
+            web.stop()
         restore()
     console.print(f"[bold]demo[/bold]: {result.sim_s / 60:.1f} simulated minutes in {result.wall_s:.0f} s, "
                   f"{result.plans} plan(s), {result.uploads} upload(s)", highlight=False)

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .daemon import VehicleStatus
+from .daemon import Daemon, VehicleStatus
 from ..config.runtime_config import RuntimeConfig
 from ..scenario import Scenario
 from ..planning.camera import judge_visible, point_cameras
@@ -135,6 +135,7 @@ def run_demo(
     out_dir: Path,
     should_stop: Callable[[], bool] = lambda: False,
     on_progress: Callable[[DemoProgress], None] | None = None,
+    on_daemon: Callable[[Daemon], Callable[[], None] | None] | None = None,
 ) -> DemoResult:
     """Fly the scenario for ``minutes`` of simulated time; returns the summary.
 
@@ -143,6 +144,11 @@ def run_demo(
 
     ``on_progress`` is called once per simulated second, between the daemon's
     steps (:class:`DemoProgress`).
+
+    ``on_daemon`` is called once with the daemon when it is built (before the
+    simulation starts); the callable it returns, if any, runs on the daemon's
+    loop after every pass, after the second's sample (the web map's publisher).
+    The daemon is closed again when ``on_daemon`` raises.
 
     Raises
     ------
@@ -167,6 +173,12 @@ def run_demo(
         clock=lambda: sim.now_s,
         record=MissionRecord(None),  # the simulated fleet is not the operator's: keep nothing
     )
+    try:
+        hook = on_daemon(daemon) if on_daemon is not None else None
+    except BaseException:
+        daemon.close(grace_s=0.0)
+        sim.close()
+        raise
     samples: list[_Sample] = []
     visible_list: list[float] = []  # per second with targets inside the area, as it is recorded
     sysids = sim.sysids()
@@ -202,13 +214,18 @@ def run_demo(
                 separation=tuple(daemon.separation_warnings()),
             ))
 
+    def step() -> None:
+        record()
+        if hook is not None:
+            hook()
+
     stop = threading.Event()
     sim_thread = threading.Thread(target=run, args=(sim,), kwargs={"speedup": speedup, "stop": stop}, daemon=True)
     t0 = time.monotonic()
     sim_thread.start()
     try:
         # samples are taken in this thread, between the daemon's steps: its track table is never read mid-update
-        daemon.run(lambda: should_stop() or sim.now_s >= end_s or not sim_thread.is_alive(), on_step=record)
+        daemon.run(lambda: should_stop() or sim.now_s >= end_s or not sim_thread.is_alive(), on_step=step)
     finally:
         stop.set()
         sim_thread.join(10.0)

@@ -63,6 +63,7 @@ from ..settings import (
     LinkSettings,
     TrackSettings,
     TrackerSettings,
+    WebSettings,
     Landing,
     LoiterSettings,
     MissionSettings,
@@ -477,6 +478,12 @@ def _networks(v: tuple[str, ...] | None) -> tuple[str, ...] | None:
     return v
 
 
+def _tile_url(v: str) -> str:
+    if not v.startswith(("http://", "https://")) or not all(k in v for k in ("{z}", "{x}", "{y}")):
+        raise ValueError(f"{v!r} is not a tile URL template (http:// or https://, with {{z}}, {{x}} and {{y}})")
+    return v
+
+
 _Probability = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=1)]
 
 
@@ -522,6 +529,10 @@ _Daemon = _settings(
     point_cameras=StrictBool,
     mission_record=Annotated[str, Field(strict=True, min_length=1)] | None,
 )
+_Web = _settings(
+    WebSettings,
+    tile_url=Annotated[str, Field(strict=True, min_length=1), AfterValidator(_tile_url)] | None,
+)
 _Sitl = Annotated[SitlModel, AfterValidator(settings_from_model)]
 
 # planner.preset: paper selects the paper's methods for every one of these keys not written out
@@ -551,6 +562,7 @@ class ConfigModel(_Section):
     link: LinkModel = LinkModel()
     tracks: _Tracks = TrackSettings()
     daemon: _Daemon = DaemonSettings()
+    web: _Web = WebSettings()
 
     @model_validator(mode="before")
     @classmethod
@@ -1053,6 +1065,7 @@ def _build(
         ),
         tracks=cfg.tracks,
         daemon=_daemon_settings(cfg.daemon, base_dir),
+        web=cfg.web,
     )
     return Config(scenario=scenario, runtime=runtime)
 

@@ -16,7 +16,7 @@ __all__ = ["Config", "RuntimeConfig"]
 from dataclasses import dataclass, field
 
 from ..scenario import Scenario
-from ..settings import DaemonSettings, LinkSettings, TrackSettings
+from ..settings import DaemonSettings, LinkSettings, TrackSettings, WebSettings
 from sitl.settings import SitlSettings
 
 
@@ -34,12 +34,15 @@ class RuntimeConfig:
         ``daemon:``.
     sitl : SitlSettings
         ``sitl:`` (start states, targets, GMTI sensor of the built-in SITL).
+    web : WebSettings
+        ``web:`` (the live web map).
     """
 
     link: LinkSettings = field(default_factory=LinkSettings)
     tracks: TrackSettings = field(default_factory=TrackSettings)
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
     sitl: SitlSettings = field(default_factory=SitlSettings)
+    web: WebSettings = field(default_factory=WebSettings)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
