@@ -16,6 +16,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,11 +26,12 @@ import pytest
 from gcs_planner.app.cli import main
 from gcs_planner.app.demo import run_demo
 from gcs_planner.app.web_map import WebMap, start_web_map
-from gcs_planner.config.loader import load_config
+from gcs_planner.config.loader import load_config, load_scenario
 from gcs_planner.errors import WebError
 from gcs_planner.model import Camera
+from gcs_planner.planning.pipeline import build_plan
 from gcs_planner.web.server import WebAddress, WebServer, parse_address, read_token
-from gcs_planner.web.state import StateHub, camera_footprint, track_ellipses
+from gcs_planner.web.state import StateHub, camera_footprint, predicted_visible, track_ellipses
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"
@@ -314,3 +316,20 @@ def test_the_page_in_a_real_browser(served: _Served, tmp_path: Path) -> None:
     print(f"web map screenshot: {shot} (updated {waited:.2f} s after the first look)")
     assert errors == []
     assert shot.stat().st_size > 10_000
+
+
+def test_the_plans_predicted_visible_fraction() -> None:
+    """The daemon's chart: the shared circle's F itself; per-group circles weighted by their targets, unflown ones at 0."""
+    s = load_scenario(PAPER)
+    shared = build_plan(s.targets, s.vehicles, s, rng=np.random.default_rng(0), clock=time.perf_counter)
+    assert shared.layout == "shared"
+    assert predicted_visible(shared) == pytest.approx(shared.circles[0].visibility)
+    loiter = replace(s.planner.loiter, layout="groups")
+    g = replace(s, planner=replace(s.planner, loiter=loiter))
+    groups = build_plan(g.targets, g.vehicles, g, rng=np.random.default_rng(0), clock=time.perf_counter)
+    assert groups.layout == "groups" and len(groups.circles) == 3
+    n = np.array([c.n_targets for c in groups.circles])
+    v = np.array([c.visibility for c in groups.circles])
+    assert predicted_visible(groups) == pytest.approx(float(v @ n / n.sum()))
+    preview = build_plan(g.targets, (), g, rng=np.random.default_rng(0), clock=time.perf_counter)
+    assert len(preview.circles) == 3 and predicted_visible(preview) == 0.0  # no aircraft: nothing seen

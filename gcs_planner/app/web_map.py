@@ -73,7 +73,8 @@ class WebMap:
         self.publisher = publisher
         bound = self.server.bound
         assert bound is not None
-        _log.info("web map on %s (%s%s)", self.server.url(with_token=False), "controls on" if self.control else "read-only",
+        _log.info("web map listening on %s: %s (%s%s)", bound.text, self.server.url(with_token=False),
+                  "controls on" if self.control else "read-only",
                   ", token required" if self.server.token else "",
                   extra={"fields": {"event": "web", "address": bound.text, "control": self.control,
                                     "token": self.server.token is not None}})

@@ -31,6 +31,7 @@ import hmac
 import ipaddress
 import json
 import logging
+import os
 import secrets
 import threading
 from collections.abc import Callable
@@ -211,7 +212,8 @@ class WebServer:
             exc = failure[0]
             self._thread.join(1.0)
             if isinstance(exc, OSError):
-                raise WebError(f"--web {self.address.text}: cannot listen there: {exc.strerror or exc}") from None
+                why = os.strerror(exc.errno) if exc.errno else str(exc)
+                raise WebError(f"--web {self.address.text}: cannot listen there: {why}") from None
             raise WebError(f"--web {self.address.text}: cannot start the server: {exc}") from None
         assert self.bound is not None
         return self.bound
@@ -244,7 +246,7 @@ class WebServer:
         self._stopping = asyncio.Event()
         runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
         await runner.setup()
-        site = web.TCPSite(runner, self.address.host, self.address.port, reuse_address=False)
+        site = web.TCPSite(runner, self.address.host, self.address.port)  # SO_REUSEADDR: a restart binds again at once
         try:
             await site.start()
         except BaseException:

@@ -58,12 +58,19 @@
 
   // ---------------------------------------------------------------- view: metres <-> pixels
   function fitView() {
+    // the area, the buildings and (once there is a state) the circles and the aircraft
     const a = app.scene.area;
     let x0 = a.x_min_m, x1 = a.x_max_m, y0 = a.y_min_m, y1 = a.y_max_m;
-    for (const b of app.scene.buildings) for (const p of b.footprint_m) {
-      x0 = Math.min(x0, p[0]); x1 = Math.max(x1, p[0]); y0 = Math.min(y0, p[1]); y1 = Math.max(y1, p[1]);
+    const add = (x, y) => { x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y); };
+    for (const b of app.scene.buildings) for (const p of b.footprint_m) add(p[0], p[1]);
+    if (app.state) {
+      for (const c of app.state.circles) {
+        add(c.center_m[0] - c.radius_m, c.center_m[1] - c.radius_m);
+        add(c.center_m[0] + c.radius_m, c.center_m[1] + c.radius_m);
+      }
+      for (const v of app.state.vehicles) if (v.position_m) add(v.position_m[0], v.position_m[1]);
     }
-    const pad = 0.12 * Math.max(x1 - x0, y1 - y0, 100);
+    const pad = 0.06 * Math.max(x1 - x0, y1 - y0, 100);
     const w = map.clientWidth || 800, h = map.clientHeight || 600;
     const scale = Math.min(w / (x1 - x0 + 2 * pad), h / (y1 - y0 + 2 * pad));
     app.view = { cx: (x0 + x1) / 2, cy: (y0 + y1) / 2, scale: scale };
@@ -158,17 +165,21 @@
       const t = (k * Math.PI) / 2 + Math.PI / 4;
       const x = p[0] + r * Math.cos(t), y = p[1] - r * Math.sin(t);
       const dx = -Math.sin(t) * sign, dy = -Math.cos(t) * sign; // screen-space tangent
-      const L = 9;
+      const L = 13;
       ctx.beginPath();
       ctx.moveTo(x + dx * L, y + dy * L);
-      ctx.lineTo(x - dx * L * 0.3 + dy * L * 0.6, y - dy * L * 0.3 - dx * L * 0.6);
-      ctx.lineTo(x - dx * L * 0.3 - dy * L * 0.6, y - dy * L * 0.3 + dx * L * 0.6);
+      ctx.lineTo(x - dx * L * 0.4 + dy * L * 0.6, y - dy * L * 0.4 - dx * L * 0.6);
+      ctx.lineTo(x - dx * L * 0.4 - dy * L * 0.6, y - dy * L * 0.4 + dx * L * 0.6);
       ctx.closePath();
+      ctx.lineWidth = 1.5;
+      ctx.strokeStyle = "#fff";
+      ctx.stroke();
       ctx.fill();
     }
     ctx.beginPath();
     ctx.moveTo(p[0] - 4, p[1]); ctx.lineTo(p[0] + 4, p[1]); ctx.moveTo(p[0], p[1] - 4); ctx.lineTo(p[0], p[1] + 4);
     ctx.lineWidth = 1;
+    ctx.strokeStyle = colour;
     ctx.stroke();
   }
 
@@ -244,7 +255,7 @@
       const col = vehicleColour(v.sysid);
       if (v.camera_footprint_m && v.camera_footprint_m.length > 2) {
         path(v.camera_footprint_m, true);
-        ctx.fillStyle = col; ctx.globalAlpha = 0.06; ctx.fill();
+        ctx.fillStyle = col; ctx.globalAlpha = 0.05; ctx.fill();
         ctx.globalAlpha = 0.35; ctx.strokeStyle = col; ctx.lineWidth = 1; ctx.stroke();
         ctx.globalAlpha = 1;
       }
@@ -364,7 +375,7 @@
         `<div class="head">sys ${v.sysid} <span class="mode">${esc(v.mode)}</span> ${v.armed ? "armed" : "disarmed"}` +
         (v.lost ? ' <span class="lost">LOST</span>' : "") + ` <small>${esc(v.flavour)}</small></div>` +
         `<div>${pos}${v.heading_deg === null ? "" : `, course ${Math.round(v.heading_deg)}&deg;`}</div>` +
-        `<div>group ${v.group === null ? "-" : v.group}; ${circle}</div>` +
+        `<div>group ${groupName(v.group)}; ${circle}</div>` +
         `<div class="${upload.startsWith("failed") ? "fail" : ""}">upload: <span class="upload">${esc(upload)}</span></div>` +
         `<div>control: <span class="control ${v.control === "operator" ? "op" : ""}">${esc(v.control)}</span>` +
         (v.control_note ? ` <small>(${esc(v.control_note)})</small>` : "") + "</div>" +
@@ -395,6 +406,10 @@
     list("warnings", st.warnings.length || st.separation_warnings.length ? st.warnings : ["none"]);
     renderTrackBox();
     drawChart();
+  }
+
+  function groupName(g) {
+    return g === null || g === undefined ? "-" : g === -2 ? "shared" : g === -1 ? "idle" : String(g);
   }
 
   function esc(s) {
@@ -457,7 +472,7 @@
     const t = app.state && app.state.tracks.find((x) => x.id === app.selectedTrack);
     if (!t) { box.hidden = true; return; }
     box.hidden = false;
-    const html = `track ${t.id}: ${t.state}, group ${t.group === null ? "-" : t.group}, &sigma; ${t.sigma_m} m` +
+    const html = `track ${t.id}: ${t.state}, group ${groupName(t.group)}, &sigma; ${t.sigma_m} m` +
       `, ${Math.hypot(t.velocity_m_s[0], t.velocity_m_s[1]).toFixed(1)} m/s` + (t.excluded ? " (excluded)" : "");
     if (box.dataset.html !== html) {
       box.dataset.html = html;
@@ -482,6 +497,7 @@
       app.view.cx = drag.cx - (x - drag.x) / app.view.scale;
       app.view.cy = drag.cy + (y - drag.y) / app.view.scale;
       drag.moved = drag.moved || Math.abs(x - drag.x) + Math.abs(y - drag.y) > 3;
+      app.userMoved = app.userMoved || drag.moved;
       draw();
     }
     const m = toM(x, y);
@@ -511,6 +527,7 @@
   map.addEventListener("wheel", (ev) => {
     if (!app.view) return;
     ev.preventDefault();
+    app.userMoved = true;
     const r = map.getBoundingClientRect();
     const x = ev.clientX - r.left, y = ev.clientY - r.top;
     const before = toM(x, y);
@@ -534,6 +551,7 @@
   function onState(doc) {
     app.state = doc;
     app.updates++;
+    if (!app.userMoved && !app.fitted && doc.circles.length) { app.fitted = true; fitView(); }
     renderPanel();
     draw();
   }
