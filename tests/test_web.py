@@ -25,13 +25,13 @@ import pytest
 
 from gcs_planner.app.cli import main
 from gcs_planner.app.demo import run_demo
-from gcs_planner.app.web_map import WebMap, start_web_map
+from gcs_planner.app.web_map import WebMap, open_web_map, start_web_map
 from gcs_planner.config.loader import load_config, load_scenario
 from gcs_planner.errors import WebError
 from gcs_planner.model import Camera
 from gcs_planner.planning.pipeline import build_plan
 from gcs_planner.web.server import WebAddress, WebServer, parse_address, read_token
-from gcs_planner.web.state import StateHub, camera_footprint, predicted_visible, track_ellipses
+from gcs_planner.web.state import StateHub, StatePublisher, camera_footprint, predicted_visible, track_ellipses
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"
@@ -76,6 +76,8 @@ def _wait(pred: Any, timeout_s: float, what: str) -> Any:
 class _Served:
     def __init__(self) -> None:
         self.web: WebMap | None = None
+        self.predicted_hub = StateHub()  # the same daemon published as --connect publishes it: the plan's predicted F
+        self.predicted: StatePublisher | None = None
         self.ready = threading.Event()
         self.stop = threading.Event()
         self.error: BaseException | None = None
@@ -96,8 +98,15 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Any:
 
     def on_daemon(daemon: Any) -> Any:
         s.web = start_web_map(daemon, address="127.0.0.1:0", token_file=str(token_file), control=True, source="demo")
+        s.predicted = StatePublisher(daemon, s.predicted_hub, source="daemon")
         s.ready.set()
-        return s.web.publisher
+        publish, predicted = s.web.publisher, s.predicted
+
+        def step() -> None:
+            publish()
+            predicted()
+
+        return step
 
     def progress(p: Any) -> None:
         if s.web is not None:
@@ -153,6 +162,22 @@ def test_the_state_document_has_its_keys_and_is_strict_json(served: _Served) -> 
     status, scene = _request(served.base + "/api/scene", token=TOKEN)
     assert status == 200 and scene["control"] is True
     assert len(scene["buildings"]) > 10 and scene["origin"]["lat_deg"] == pytest.approx(55.8721)
+
+
+def test_the_daemons_chart_is_the_plans_predicted_visible_fraction(served: _Served) -> None:
+    def settled() -> dict | None:
+        d = json.loads(served.predicted_hub.latest()[1] or b"null")
+        if not d or len(d["visible"]["history"]) < 3 or not d["circles"]:
+            return None
+        n = sum(c["targets"] for c in d["circles"])
+        f = sum(c["visibility"] * c["targets"] for c in d["circles"] if c["vehicles"]) / n if n else None
+        return d if f is not None and d["visible"]["now"] == pytest.approx(f, abs=1e-4) else None
+
+    doc = _wait(settled, 15.0, "the predicted F of the current plan")  # (a plan newer than its first point waits a second)
+    assert doc["source"] == "daemon" and doc["visible"]["kind"] == "predicted"
+    t = [p[0] for p in doc["visible"]["history"]]
+    assert all(b - a >= 1.0 for a, b in zip(t, t[1:]))  # one point a daemon second
+    assert all(p[1] is None or 0.0 <= p[1] <= 1.0 for p in doc["visible"]["history"])  # None: a plan without targets
 
 
 def test_every_api_route_needs_the_token_but_the_page_does_not(served: _Served) -> None:
@@ -219,8 +244,24 @@ def test_controls_are_refused_without_web_control_and_a_token_is_required_off_lo
         assert _request(base + "/api/state") == (200, {"plan": 0})  # loopback, read-only: no token
         status, answer = _request(base + "/api/control", body={"action": "pause"})
         assert status == 403 and "--web-control" in answer["message"]
+        stream = urllib.request.urlopen(base + "/api/events", timeout=5.0)
+        assert stream.readline() == b"retry: 1000\n"
+        t0 = time.monotonic()
+        server.stop()
+        assert time.monotonic() - t0 < 3.0 and not server._thread.is_alive()  # an open stream does not hold it
+        assert b"event: state" in stream.read()  # it ends (EOF), having sent the state
     finally:
         server.stop()
+    wide = open_web_map(address="0.0.0.0:0")  # not loopback: a token is generated
+    try:
+        assert wide.generated and wide.server.token and f"?token={wide.server.token}" in wide.url
+        port = wide.server.bound.port
+        assert _request(f"http://127.0.0.1:{port}/api/scene")[0] == 401
+        assert _request(f"http://127.0.0.1:{port}/")[0] == 200
+    finally:
+        wide.stop()
+    with pytest.raises(ValueError):
+        hub.publish({"x": float("nan")})  # the document is strict JSON at the boundary
     with pytest.raises(WebError, match="not a loopback address: a token is required"):
         WebServer(hub, WebAddress(host="0.0.0.0", port=0))
     with pytest.raises(WebError, match="--web-control: a token is required"):
