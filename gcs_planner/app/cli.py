@@ -189,6 +189,9 @@ def _add_run_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--speedup", type=positive_float(), metavar="K", default=None,
                    help="the planning clock runs K times wall time (for a simulator run with --speedup K); with "
                    "--clock feed, its rate between feed records (default 1)")
+    p.add_argument("--forward", action="append", default=[], metavar="SPEC",
+                   help="also show the aircraft to another ground station and let it talk to them: udp:HOST:PORT "
+                   "(QGroundControl listens on udp:127.0.0.1:14550) or tcpin:HOST:PORT (listen); repeatable")
     p.add_argument("-v", "--verbose", action="count", default=0)
 
 
@@ -235,6 +238,8 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--speedup", type=positive_float(), default=20.0, help="simulated seconds per wall second (default 20)")
     demo.add_argument("--out", default="demo-out", metavar="DIR", help="summary, plot and plans (default ./demo-out)")
     demo.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr")
+    demo.add_argument("--forward", action="append", default=[], metavar="SPEC",
+                      help="show the simulated fleet to another ground station: udp:HOST:PORT or tcpin:HOST:PORT")
     demo.add_argument("-v", "--verbose", action="count", default=0)
     demo.set_defaults(func=_cmd_demo)
 
@@ -312,6 +317,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         tlog=args.tlog,
         sysid=args.sysid,
         clock=make_clock(clock_kind, speedup=speedup),
+        forward=args.forward,
     )
     stop, restore = _stop_flag()
     end = time.monotonic() + args.duration if args.duration else math.inf
@@ -442,10 +448,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         if live:
             with Live(console=console, refresh_per_second=4, transient=False) as view:
                 result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                                  should_stop=stop.is_set, on_progress=progress)
+                                  should_stop=stop.is_set, on_progress=progress, forward=args.forward)
         else:
             result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                              should_stop=stop.is_set, on_progress=progress)
+                              should_stop=stop.is_set, on_progress=progress, forward=args.forward)
     finally:
         restore()
     console.print(f"[bold]demo[/bold]: {result.sim_s / 60:.1f} simulated minutes in {result.wall_s:.0f} s, "

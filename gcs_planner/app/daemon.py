@@ -593,6 +593,8 @@ class Daemon:
     # ------------------------------------------------------------------ events
 
     def _on_event(self, ev: FleetEvent) -> None:
+        if ev.kind == "operator_command":
+            return  # another ground station's change (--forward): the override detector's (issue 18)
         rec = self.fleet.vehicles.get(ev.sysid)
         if ev.kind in ("rebooted", "recovered"):
             self._speed_machines.pop(ev.sysid, None)

@@ -28,7 +28,7 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -135,6 +135,7 @@ def run_demo(
     out_dir: Path,
     should_stop: Callable[[], bool] = lambda: False,
     on_progress: Callable[[DemoProgress], None] | None = None,
+    forward: Sequence[str] = (),
 ) -> DemoResult:
     """Fly the scenario for ``minutes`` of simulated time; returns the summary.
 
@@ -143,6 +144,9 @@ def run_demo(
 
     ``on_progress`` is called once per simulated second, between the daemon's
     steps (:class:`DemoProgress`).
+
+    ``forward``: ``--forward`` endpoints: another ground station sees the
+    simulated fleet (:func:`~gcs_planner.app.runtime.build_daemon`).
 
     Raises
     ------
@@ -166,6 +170,7 @@ def run_demo(
         plan_out=out_dir / "plans",
         clock=lambda: sim.now_s,
         record=MissionRecord(None),  # the simulated fleet is not the operator's: keep nothing
+        forward=forward,
     )
     samples: list[_Sample] = []
     visible_list: list[float] = []  # per second with targets inside the area, as it is recorded

@@ -26,6 +26,7 @@ from .mission_record import MissionRecord, default_record_path
 from .plan_runner import PlanRunner
 from ..errors import GcsPlannerError, InputError, LinkError
 from ..mavlink.fleet import Fleet
+from ..mavlink.forward import Forwarder, open_forwarder
 from ..mavlink.link import Link, PymavlinkLink
 from ..mavlink.mission_protocol import RetryPolicy
 from ..mavlink.signing import SignatureVerifier, SigningPolicy, load_key
@@ -165,6 +166,7 @@ def build_daemon(
     wallclock: Callable[[], float] = time.time,
     record: MissionRecord | None = None,
     runner: PlanRunner | None = None,
+    forward: Sequence[str] = (),
 ) -> Daemon:
     """A daemon over ``connect`` (connection strings) and/or ready ``links``.
 
@@ -183,23 +185,30 @@ def build_daemon(
     :class:`~gcs_planner.app.plan_runner.ThreadPlanRunner`; lock-step tests
     pass the inline one).
 
+    ``forward``: ``--forward`` endpoints (``udp:HOST:PORT``, ``tcpin:HOST:PORT``):
+    other ground stations that see the aircraft's traffic and ours, and talk
+    to the aircraft (:mod:`gcs_planner.mavlink.forward`); closed with the fleet.
+
     Raises
     ------
     LinkError
-        A connection string or track source that cannot be opened (the links
-        already opened are closed again).
+        A connection string, forward endpoint or track source that cannot be
+        opened (whatever was already opened is closed again).
     """
     link_settings = runtime.link
     own = sysid if sysid is not None else link_settings.sysid
     opened: list[Link] = []
     writer = None
     source = None
+    forwarder: Forwarder | None = None
     try:
         for spec in connect:
             try:
                 opened.append(PymavlinkLink(spec, source_system=own, source_component=190))
             except LinkError as exc:  # name the option, as the track feed's errors do
                 raise LinkError(f"--connect {exc}") from exc.__cause__
+        if forward:
+            forwarder = open_forwarder(forward)
         if tracks:
             t = runtime.tracks
             source = open_track_source(tracks, max_datagram_bytes=t.max_datagram_bytes)
@@ -210,9 +219,13 @@ def build_daemon(
             link.close()
         if source is not None:
             source.close()
+        if forwarder is not None:
+            forwarder.close()
         raise
     all_links = [*opened, *links]
     if not all_links:
+        if forwarder is not None:
+            forwarder.close()
         raise LinkError("no link: give at least one --connect")
     if link_settings.signing_key is not None:
         key = load_key(link_settings.signing_key.reveal())
@@ -222,7 +235,7 @@ def build_daemon(
         _log.info("MAVLink signing on (key %s)%s", key.fingerprint, ", unsigned messages dropped" if link_settings.require_signing else "")
     d = runtime.daemon
     fleet = Fleet(all_links, own_sysid=own, heartbeat_timeout_s=link_settings.heartbeat_timeout_s,
-                  position_timeout_s=link_settings.position_timeout_s, tlog=writer)
+                  position_timeout_s=link_settings.position_timeout_s, tlog=writer, forwarder=forwarder)
     t = runtime.tracks
     ingest = TrackIngest(scenario.origin, MultiTargetTracker(t.tracker), allow=t.allow, rate_limit_lines_s=t.rate_limit_lines_s,
                          format=source.format if source is not None else "json",

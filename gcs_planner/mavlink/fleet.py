@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from .forward import Forwarder, PeerFrame, changes_aircraft
 from .link import Link, MavMessage, mavlink2
 from .mission_protocol import DownloadMachine, RetryPolicy, RttEstimator, WireItem
 from .tlog import TlogWriter
@@ -39,7 +40,8 @@ from .vehicle import CommandMachine, PositionCheck, VehicleState, position_check
 M = mavlink2
 _log = logging.getLogger(__name__)
 
-EventKind = Literal["discovered", "lost", "recovered", "rebooted", "mission_downloaded", "position_lost", "position_back"]
+EventKind = Literal["discovered", "lost", "recovered", "rebooted", "mission_downloaded", "position_lost", "position_back",
+                    "operator_command"]
 
 _TELEMETRY = (  # (message id, rate Hz)
     (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
@@ -63,8 +65,15 @@ def _signed_frame(msg: MavMessage) -> bool:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FleetEvent:
+    """Something that happened to an aircraft.
+
+    ``detail``: for ``operator_command``, what another ground station sent it and
+    from where (``MISSION_COUNT from udp:127.0.0.1:14550``); empty otherwise.
+    """
+
     kind: EventKind
     sysid: int
+    detail: str = ""
 
 
 def _message_name(msg_id: int) -> str:
@@ -195,6 +204,16 @@ class Fleet:
         A link on which no valid MAVLink frame arrived for ``silence_warn_s``
         (since the first tick, or since its last frame) gets a WARNING line
         naming it, repeated every ``silence_repeat_s`` while it stays silent.
+    forwarder : Forwarder, optional
+        Other ground stations (``--forward``, :mod:`.forward`): every frame the
+        links receive (but our own echoes) and every frame this ground station
+        sends (its HEARTBEAT once, not once per link) is passed on to them as
+        it is; what they send is written, as it is, to the link of the
+        aircraft it targets (``target_system``; every link when it is 0, absent,
+        or an aircraft not heard yet), never handled as the aircraft's.  A
+        frame that changes an aircraft (:func:`.forward.changes_aircraft`) is
+        an ``operator_command`` event for that aircraft (for every aircraft
+        when broadcast).
     """
 
     def __init__(
@@ -208,8 +227,11 @@ class Fleet:
         download_on_discovery: bool = True,
         silence_warn_s: float = 5.0,
         silence_repeat_s: float = 30.0,
+        forwarder: Forwarder | None = None,
     ) -> None:
         self.links = list(links)
+        self.forwarder = forwarder
+        self._own_id_warned: set[str] = set()  # forward sources told they use our system id
         self.silence_warn_s = silence_warn_s
         self.silence_repeat_s = silence_repeat_s
         self.last_heard_s: list[float | None] = [None] * len(self.links)  # protocol clock of each link's last frame
@@ -228,7 +250,8 @@ class Fleet:
 
     # ------------------------------------------------------------------ sending
 
-    def send(self, link_index: int, msgs: Sequence[MavMessage]) -> None:
+    def send(self, link_index: int, msgs: Sequence[MavMessage], *, forward: bool = True) -> None:
+        """Encode and send ``msgs`` on one link; shown to the forward endpoints too unless ``forward`` is False."""
         link = self.links[link_index]
         for msg in msgs:
             try:
@@ -239,6 +262,19 @@ class Fleet:
             self._link_works(link_index, "send")
             if self.tlog is not None:
                 self.tlog.write(msg)
+            if forward and self.forwarder is not None:
+                self.forwarder.send(msg.get_msgbuf())
+
+    def _write(self, link_index: int, msg: MavMessage) -> None:
+        """Write a forwarded frame to one link as it came (its signature, if any, kept)."""
+        try:
+            self.links[link_index].write(bytes(msg.get_msgbuf()))
+        except OSError as exc:
+            self._link_failed(link_index, "send", exc)
+            return
+        self._link_works(link_index, "send")
+        if self.tlog is not None:
+            self.tlog.write(msg)
 
     def send_to(self, rec: VehicleRecord, msgs: Sequence[MavMessage]) -> None:
         self.send(rec.link_index, msgs)
@@ -264,8 +300,35 @@ class Fleet:
                     self._silence_note_at[i] = now_s + self.silence_warn_s
                 if self.tlog is not None:
                     self.tlog.write(msg)
+                if self.forwarder is not None and msg.get_srcSystem() != self.own_sysid:
+                    self.forwarder.send(msg.get_msgbuf())
                 events.extend(self._handle(i, msg, now_s))
+        if self.forwarder is not None:
+            for frame in self.forwarder.poll(max_frames=max_per_link):
+                events.extend(self._from_forward(frame))
         return events
+
+    def _from_forward(self, frame: PeerFrame) -> list[FleetEvent]:
+        """Route a frame from a forward endpoint to the aircraft (module docstring of :mod:`.forward`)."""
+        msg = frame.msg
+        if msg.get_srcSystem() == self.own_sysid and frame.source not in self._own_id_warned:
+            self._own_id_warned.add(frame.source)
+            _log.warning("--forward %s: that ground station uses our system id %d: the aircraft's answers to it and to us "
+                         "cannot be told apart; give it another (MAVProxy --source-system 254, QGroundControl's "
+                         "MAVLink settings)", frame.source, self.own_sysid)
+        target = int(getattr(msg, "target_system", 0) or 0)
+        if target == self.own_sysid:
+            return []  # for this ground station, not for an aircraft
+        rec = self.vehicles.get(target) if target else None
+        for i in [rec.link_index] if rec is not None else range(len(self.links)):
+            self._write(i, msg)
+        what = changes_aircraft(msg)
+        if what is None:
+            return []
+        detail = f"{what} from {frame.source}"
+        _log.debug("sys %s: %s", target or "all", detail)
+        sysids = [target] if target else sorted(self.vehicles)
+        return [FleetEvent(kind="operator_command", sysid=s, detail=detail) for s in sysids]
 
     def _handle(self, link_index: int, msg: MavMessage, now_s: float) -> list[FleetEvent]:
         sysid = msg.get_srcSystem()
@@ -354,7 +417,7 @@ class Fleet:
             self._next_heartbeat = now_s + 1.0
             hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
             for i in range(len(self.links)):
-                self.send(i, [hb])
+                self.send(i, [hb], forward=i == 0)  # the other ground stations see our heartbeat once
         self._note_silence(now_s)
         for rec in self.vehicles.values():
             if not rec.lost and now_s - rec.telemetry.last_heartbeat_s > self.heartbeat_timeout_s:
@@ -427,5 +490,7 @@ class Fleet:
     def close(self) -> None:
         for link in self.links:
             link.close()
+        if self.forwarder is not None:
+            self.forwarder.close()
         if self.tlog is not None:
             self.tlog.close()
