@@ -2,6 +2,7 @@
 
     python benchmarks/daemon.py [--cycles 15] [--uploads 30] [--speedup 20]
     python benchmarks/daemon.py --stall [--targets 5000] [--seconds 60] [--loss 0.1]
+    python benchmarks/daemon.py --forward-cost [--cycles 15]
 
 The built-in SITL (3 aircraft, configs/paper.yaml, targets and GMTI on) runs
 as its own process (``gcs-sitl``) at ``--speedup`` times real time: its main
@@ -15,6 +16,15 @@ station talks to it over real UDP sockets.
   every aircraft's new mission acknowledged, then to every mission verified by
   download and the aircraft switched to AUTO;
 * upload: a 30-item mission to one aircraft, MISSION_COUNT to MISSION_ACK.
+
+``--forward-cost``: what a second ground station connected through
+``--forward`` costs the planning cycle.  The daemon is built with
+``--forward udp:127.0.0.1:PORT``; a second ground station listens there in its
+own process (it reads every frame and sends a GCS HEARTBEAT once a second, as
+QGroundControl does).  The same daemon then runs ``--cycles`` planning cycles
+with the forwarder attached and as many with it detached (``Fleet.forwarder``
+None: no frame forwarded, as without ``--forward``), alternated ABBA against
+drift; the table gives both and the overhead in percent.
 
 ``--stall``: does the ground station keep its timing while it plans?  Ten
 aircraft of the built-in SITL (``tests/data/scale10.yaml`` with ``--targets``
@@ -70,6 +80,30 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _cycle(daemon) -> tuple[float, float, int]:
+    """One forced planning cycle: (ms to every mission acknowledged, ms to every one verified and in AUTO, tracks planned)."""
+    for rec in daemon.fleet.vehicles.values():
+        rec.uploaded_key = None  # every mission counts as changed
+    daemon._pending_event = "benchmark"  # noqa: SLF001 - the benchmark forces a cycle
+    daemon._last_plan_at = -1e9  # noqa: SLF001
+    t0 = time.perf_counter()
+    before = daemon.plans
+    acked = None
+    while True:
+        daemon.step()
+        if daemon.plans > before:
+            jobs = [r.job for r in daemon.fleet.vehicles.values()]
+            if acked is None and all(j is not None and j.phase not in ("upload", "backoff") for j in jobs):
+                acked = time.perf_counter()
+            if all(j is not None and j.done for j in jobs):
+                break
+        if time.perf_counter() - t0 > 30:
+            raise SystemExit("a planning cycle took more than 30 s")
+        time.sleep(0.001)  # as the daemon's run() idles between passes (the plan is computed in another thread)
+    done = time.perf_counter()
+    return 1e3 * ((acked or done) - t0), 1e3 * (done - t0), len(daemon.plan.tracks) if daemon.plan else 0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=15)
@@ -83,10 +117,16 @@ def main() -> None:
     parser.add_argument("--no-cameras", action="store_true", help="daemon.point_cameras off")
     parser.add_argument("--switch-ms", type=float, default=None,
                         help="the interpreter's thread switch interval (sys.setswitchinterval; CPython's default 5 ms)")
+    parser.add_argument("--forward-cost", action="store_true",
+                        help="planning cycles with and without a second ground station on --forward, alternated")
     parser.add_argument("--observe", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)  # the heartbeat observer
+    parser.add_argument("--peer", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)  # the second ground station
     args = parser.parse_args()
     if args.observe:
         _observe(int(args.observe[0]), Path(args.observe[1]))
+        return
+    if args.peer:
+        _peer(int(args.peer[0]), Path(args.peer[1]))
         return
     if args.stall:
         _stall(args)
@@ -107,8 +147,15 @@ def main() -> None:
          f"udpin:127.0.0.1:{bench_port}", "--tracks-out", f"udp:127.0.0.1:{feed_port}", "--speedup", str(args.speedup)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
+    peer = None
+    forward: list[str] = []
+    if args.forward_cost:
+        forward_port = _free_port()
+        forward = [f"udp:127.0.0.1:{forward_port}"]
+        peer = subprocess.Popen([sys.executable, __file__, "--peer", str(forward_port), str(scratch / "peer.json")])
     time.sleep(1.5)
-    daemon = build_daemon(scenario, config.runtime, connect=[f"udpout:127.0.0.1:{port}"], tracks=f"udpin:127.0.0.1:{feed_port}")
+    daemon = build_daemon(scenario, config.runtime, connect=[f"udpout:127.0.0.1:{port}"], tracks=f"udpin:127.0.0.1:{feed_port}",
+                          forward=forward)
     ack_ms: list[float] = []
     done_ms: list[float] = []
     tracks: list[int] = []
@@ -118,29 +165,14 @@ def main() -> None:
             r.job is None or not r.job.done for r in daemon.fleet.vehicles.values())):
             daemon.step()
             time.sleep(0.001)
+        if peer is not None:
+            _forward_cost(daemon, args, peer, scratch / "peer.json")
+            return
         for _ in range(args.cycles):
-            for rec in daemon.fleet.vehicles.values():
-                rec.uploaded_key = None  # every mission counts as changed
-            daemon._pending_event = "benchmark"  # noqa: SLF001 - the benchmark forces a cycle
-            daemon._last_plan_at = -1e9  # noqa: SLF001
-            t0 = time.perf_counter()
-            before = daemon.plans
-            acked = None
-            while True:
-                daemon.step()
-                if daemon.plans > before:
-                    jobs = [r.job for r in daemon.fleet.vehicles.values()]
-                    if acked is None and all(j is not None and j.phase not in ("upload", "backoff") for j in jobs):
-                        acked = time.perf_counter()
-                    if all(j is not None and j.done for j in jobs):
-                        break
-                if time.perf_counter() - t0 > 30:
-                    raise SystemExit("a planning cycle took more than 30 s")
-                time.sleep(0.001)  # as the daemon's run() idles between passes (the plan is computed in another thread)
-            done = time.perf_counter()
-            tracks.append(len(daemon.plan.tracks) if daemon.plan else 0)
-            ack_ms.append(1e3 * ((acked or done) - t0))
-            done_ms.append(1e3 * (done - t0))
+            ack, done, n_tracks = _cycle(daemon)
+            tracks.append(n_tracks)
+            ack_ms.append(ack)
+            done_ms.append(done)
         # raw uploads of 30 items to aircraft 1 on its own endpoint
         client = PymavlinkLink(f"udpout:127.0.0.1:{bench_port}", source_system=254, source_component=190)
         o = scenario.origin
@@ -158,6 +190,9 @@ def main() -> None:
         daemon.fleet.close()
         sitl.send_signal(signal.SIGINT)
         sitl.wait(10)
+        if peer is not None and peer.poll() is None:
+            peer.terminate()
+            peer.wait(10)
     console = Console()
     console.print(f"machine: {platform.machine()}, {platform.python_implementation()} {platform.python_version()}; "
                   f"SITL at {args.speedup:g}x real time (a step every {20 / args.speedup:.1f} ms of wall time)")
@@ -171,6 +206,71 @@ def main() -> None:
     console.print(table)
     console.print(f"tracks per plan: median {statistics.median(tracks):.0f}; upload success {len(up_ms)}/{args.uploads}")
     console.print("targets: planning cycle median <= 300 ms; 30-item upload median <= 100 ms")
+
+
+# ---------------------------------------------------------------------------------------------- --forward-cost
+
+
+def _peer(port: int, out: Path) -> None:
+    """A second ground station on a --forward port: read every frame, a GCS HEARTBEAT (sysid 254) a second; until SIGTERM."""
+    from pymavlink.dialects.v20 import common as mav
+
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    codec = mav.MAVLink(None, srcSystem=254, srcComponent=190)
+    frames = 0
+    peer = None
+    next_hb = time.monotonic()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        sock.settimeout(0.05)
+        while not stop:
+            try:
+                data, peer = sock.recvfrom(65535)
+                frames += len(codec.parse_buffer(data) or [])
+            except (TimeoutError, InterruptedError):
+                pass
+            if peer is not None and time.monotonic() >= next_hb:
+                next_hb += 1.0
+                sock.sendto(codec.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE).pack(codec),
+                            peer)
+    out.write_text(json.dumps({"frames": frames}))
+
+
+def _forward_cost(daemon, args: argparse.Namespace, peer: subprocess.Popen, peer_file: Path) -> None:
+    forwarder = daemon.fleet.forwarder
+    runs: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
+    t0, sent0 = time.monotonic(), forwarder.sent
+    t_with = 0.0
+    for k in range(2 * args.cycles):
+        with_forward = k % 4 in (1, 2)  # ABBA
+        daemon.fleet.forwarder = forwarder if with_forward else None
+        start = time.monotonic()
+        ack, done, _ = _cycle(daemon)
+        if with_forward:
+            t_with += time.monotonic() - start
+        runs[with_forward].append((ack, done))
+    daemon.fleet.forwarder = forwarder
+    sent = forwarder.sent - sent0
+    peer.terminate()
+    peer.wait(10)
+    got = json.loads(peer_file.read_text())["frames"]
+    console = Console(width=150)
+    console.print(f"machine: {platform.machine()}, {platform.python_implementation()} {platform.python_version()}, "
+                  f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; SITL at {args.speedup:g}x; {args.cycles} cycles each, "
+                  f"alternated ABBA in {time.monotonic() - t0:.0f} s; forwarded {sent} frames ({sent / max(t_with, 1e-9):.0f} a second "
+                  f"while attached), the second ground station read {got}, dropped {forwarder.dropped}")
+    table = Table(title="planning cycle with a second ground station on --forward (3 aircraft)")
+    for col in ("measure", "no forward median ms", "p95", "forward median ms", "p95", "overhead (medians)"):
+        table.add_column(col, justify="right" if col != "measure" else "left")
+    for i, name in enumerate(("plan + 3 uploads acknowledged", "... + verified by download, AUTO")):
+        a = [r[i] for r in runs[False]]
+        b = [r[i] for r in runs[True]]
+        ma, mb = statistics.median(a), statistics.median(b)
+        table.add_row(name, f"{ma:.0f}", f"{np.percentile(a, 95):.0f}", f"{mb:.0f}", f"{np.percentile(b, 95):.0f}",
+                      f"{100 * (mb - ma) / ma:+.1f} %")
+    console.print(table)
+    console.print("goal: a second ground station on --forward adds no more than 10 % to the planning cycle")
 
 
 # ---------------------------------------------------------------------------------------------- --stall

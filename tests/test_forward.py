@@ -329,3 +329,15 @@ def test_an_endpoint_that_cannot_be_opened_is_one_clear_line():
         with pytest.raises(LinkError) as err:
             open_forwarder([spec])
         assert str(err.value).startswith(f"--forward {spec}: ") and why in str(err.value)
+
+
+def test_the_command_line_names_a_bad_forward_endpoint_in_one_line(capsys):
+    from gcs_planner.app.cli import main
+
+    code = main(["--connect", "udpout:127.0.0.1:9", "--config", "configs/paper.yaml", "--json-log",
+                 "--forward", "udp:127.0.0.1:14550", "--forward", "tcp:127.0.0.1:5760"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err[-1] == ("--forward tcp:127.0.0.1:5760: expected udp:HOST:PORT (send to a ground station listening there) "
+                       "or tcpin:HOST:PORT (listen for ground stations)")
+    assert not any("Traceback" in line for line in err)

@@ -34,8 +34,9 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 SPEEDUP = 5.0
 LOITER = 12  # ArduPlane's custom mode
-_ITEM = re.compile(r"^(\d+) (\d+) (-?\d+\.\d+) (-?\d+\.\d+) (-?\d+\.\d+) p1=")
-_REQUESTING = re.compile(r"^Requesting (\d+) waypoints")
+# searched, not matched: MAVProxy's prompt ("AUTO> ") may come first on a line
+_ITEM = re.compile(r"\b(\d+) (\d+) (-?\d+\.\d+) (-?\d+\.\d+) (-?\d+\.\d+) p1=")
+_REQUESTING = re.compile(r"\bRequesting (\d+) waypoints")
 
 
 def _free_port() -> int:
@@ -140,14 +141,14 @@ def test_mavproxy_on_a_forward_port_sees_the_fleet_lists_its_missions_and_change
         for sysid in (1, 2, 3):
             mavproxy.type(f"vehicle {sysid}")
             mavproxy.type("wp list")
-            head = mavproxy.until(lambda ln: bool(_REQUESTING.match(ln)), 10.0, step)
+            head = mavproxy.until(lambda ln: bool(_REQUESTING.search(ln)), 10.0, step)
             assert head is not None, "\n".join(mavproxy.text)
-            count = int(_REQUESTING.match(head).group(1))
+            count = int(_REQUESTING.search(head).group(1))
             listed = []
             while len(listed) < count:
-                line = mavproxy.until(lambda ln: bool(_ITEM.match(ln)), 10.0, step)
+                line = mavproxy.until(lambda ln: bool(_ITEM.search(ln)), 10.0, step)
                 assert line is not None, "\n".join(mavproxy.text)
-                m = _ITEM.match(line)
+                m = _ITEM.search(line)
                 listed.append((int(m.group(1)), float(m.group(3)), float(m.group(4)), float(m.group(5))))
             want = uploaded[sysid]
             assert len(listed) == len(want), (sysid, listed, want)
