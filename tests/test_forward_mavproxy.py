@@ -136,8 +136,15 @@ def test_mavproxy_on_a_forward_port_sees_the_fleet_lists_its_missions_and_change
         assert jobs_done(), {s: r.last_upload for s, r in daemon.fleet.vehicles.items()}
         uploaded = {s: r.job.items for s, r in daemon.fleet.vehicles.items()}
         mavproxy = _MavProxy(f"udpin:127.0.0.1:{fwd_port}", tmp_path)
-        for sysid in (1, 2, 3):  # MAVProxy sees each aircraft (its heartbeats came through us)
-            assert mavproxy.until(lambda ln, s=sysid: f"Detected vehicle {s}:1" in ln, 15.0, step), "\n".join(mavproxy.text)
+        detected: set[int] = set()
+
+        def seen(line: str) -> bool:
+            if (m := re.search(r"Detected vehicle (\d+):1\b", line)) is not None:
+                detected.add(int(m.group(1)))
+            return detected == {1, 2, 3}
+
+        # MAVProxy sees each aircraft (their heartbeats came through us), in whatever order
+        assert mavproxy.until(seen, 15.0, step), "\n".join(mavproxy.text)
         for sysid in (1, 2, 3):
             mavproxy.type(f"vehicle {sysid}")
             mavproxy.type("wp list")

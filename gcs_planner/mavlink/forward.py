@@ -172,10 +172,10 @@ class _UdpPeer(_Peer):
                 # ECONNREFUSED reports an earlier datagram's ICMP "port unreachable" (and clears it):
                 # this one was not sent, so it is tried once more
                 if attempt == 0 and exc.errno == errno.ECONNREFUSED:
-                    self._failed(f"send failed: {exc.strerror} (is the ground station listening there?)")
+                    self._failed(f"{exc.strerror} (is the ground station listening there?)")
                     continue
                 self.dropped += 1
-                self._failed(f"send failed: {exc.strerror or exc} (is the ground station listening there?)")
+                self._failed(f"send failed: {exc.strerror or exc}")
                 return
             self.sent += 1
             return
