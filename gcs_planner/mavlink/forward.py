@@ -236,7 +236,7 @@ class _TcpClient(_Peer):
         except _WOULD_BLOCK:
             return
         except OSError as exc:
-            self._gone(f"send failed: {exc.strerror or exc}")
+            self._gone(f"send failed: {exc.strerror or exc}", failed=True)
             return
         del self.out[:n]
         if not self.out and self.dropping:
@@ -250,15 +250,17 @@ class _TcpClient(_Peer):
             except _WOULD_BLOCK:
                 return
             except OSError as exc:
-                self._gone(f"connection failed: {exc.strerror or exc}")
+                self._gone(f"connection failed: {exc.strerror or exc}", failed=True)
                 return
             if not data:
-                self._gone("disconnected")
+                self._gone("disconnected", failed=False)
                 return
             self._parse(self.mav, data, self.name, out)
 
-    def _gone(self, why: str) -> None:
-        _log.info("--forward %s: ground station %s", self.name, why)
+    def _gone(self, why: str, *, failed: bool) -> None:
+        """The station left (INFO) or its connection failed (one WARNING line); the port listens on for the next."""
+        _log.log(logging.WARNING if failed else logging.INFO, "--forward %s: ground station %s; listening on for the next",
+                 self.name, why)
         self.close()
 
     def close(self) -> None:
@@ -325,6 +327,8 @@ class _TcpServer(_Peer):
             c.poll(out, max_frames)
         if any(c.closed for c in self.clients):
             self.dropped += sum(c.dropped for c in self.clients if c.closed)
+            self.sent += sum(c.sent for c in self.clients if c.closed)
+            self.received += sum(c.received for c in self.clients if c.closed)
             self.clients = [c for c in self.clients if not c.closed]
 
     def close(self) -> None:
