@@ -24,7 +24,9 @@ own process (it reads every frame and sends a GCS HEARTBEAT once a second, as
 QGroundControl does).  The same daemon then runs ``--cycles`` planning cycles
 with the forwarder attached and as many with it detached (``Fleet.forwarder``
 None: no frame forwarded, as without ``--forward``), alternated ABBA against
-drift; the table gives both and the overhead in percent.
+drift; the table gives both and the overhead in percent, and the CPU time the
+loop's own thread spent in each cycle (``time.thread_time``: the direct cost of
+forwarding, less disturbed by other work on the machine than the wall time).
 
 ``--stall``: does the ground station keep its timing while it plans?  Ten
 aircraft of the built-in SITL (``tests/data/scale10.yaml`` with ``--targets``
@@ -239,19 +241,24 @@ def _peer(port: int, out: Path) -> None:
 
 def _forward_cost(daemon, args: argparse.Namespace, peer: subprocess.Popen, peer_file: Path) -> None:
     forwarder = daemon.fleet.forwarder
-    runs: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
+    costs = _Costs()  # the forwarding's own calls, timed: its direct cost
+    for obj, attr, name in ((forwarder, "send", "send"), (forwarder, "poll", "poll"), (daemon.fleet, "_from_forward", "route")):
+        costs.wrap(obj, attr, name)
+    runs: dict[bool, list[tuple[float, float, float]]] = {False: [], True: []}
     t0, sent0 = time.monotonic(), forwarder.sent
     t_with = 0.0
     for k in range(2 * args.cycles):
         with_forward = k % 4 in (1, 2)  # ABBA
         daemon.fleet.forwarder = forwarder if with_forward else None
-        start = time.monotonic()
+        start, cpu0 = time.monotonic(), time.thread_time()
         ack, done, _ = _cycle(daemon)
+        loop_cpu_ms = 1e3 * (time.thread_time() - cpu0)  # the loop's own thread: what forwarding costs it directly
         if with_forward:
             t_with += time.monotonic() - start
-        runs[with_forward].append((ack, done))
+        runs[with_forward].append((ack, done, loop_cpu_ms))
     daemon.fleet.forwarder = forwarder
     sent = forwarder.sent - sent0
+    direct_ms = sum(sum(v) for v in costs.ms.values()) / max(1, len(runs[True]))
     peer.terminate()
     peer.wait(10)
     got = json.loads(peer_file.read_text())["frames"]
@@ -263,13 +270,18 @@ def _forward_cost(daemon, args: argparse.Namespace, peer: subprocess.Popen, peer
     table = Table(title="planning cycle with a second ground station on --forward (3 aircraft)")
     for col in ("measure", "no forward median ms", "p95", "forward median ms", "p95", "overhead (medians)"):
         table.add_column(col, justify="right" if col != "measure" else "left")
-    for i, name in enumerate(("plan + 3 uploads acknowledged", "... + verified by download, AUTO")):
+    for i, name in enumerate(("plan + 3 uploads acknowledged", "... + verified by download, AUTO",
+                              "the loop's CPU time in the cycle (its thread)")):
         a = [r[i] for r in runs[False]]
         b = [r[i] for r in runs[True]]
         ma, mb = statistics.median(a), statistics.median(b)
         table.add_row(name, f"{ma:.0f}", f"{np.percentile(a, 95):.0f}", f"{mb:.0f}", f"{np.percentile(b, 95):.0f}",
                       f"{100 * (mb - ma) / ma:+.1f} %")
     console.print(table)
+    with_ms = statistics.median(r[1] for r in runs[True])
+    console.print(f"time in the forwarding's own calls (Forwarder.send, .poll, Fleet._from_forward): {direct_ms:.1f} ms a cycle "
+                  f"({100 * direct_ms / with_ms:.1f} % of the median verified cycle); "
+                  + ", ".join(f"{name} {len(v)} calls" for name, v in costs.ms.items()))
     console.print("goal: a second ground station on --forward adds no more than 10 % to the planning cycle")
 
 

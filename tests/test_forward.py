@@ -56,7 +56,7 @@ class _UdpStation:
         self.spec = f"udp:127.0.0.1:{self.port}"
         self.peer: tuple[str, int] | None = None
 
-    def frames(self, wait_s: float = 0.3) -> list[bytes]:
+    def datagrams(self, wait_s: float = 0.15) -> list[bytes]:
         """Every datagram received until ``wait_s`` passes without one."""
         out = []
         self.sock.settimeout(wait_s)
@@ -66,6 +66,11 @@ class _UdpStation:
             except TimeoutError:
                 return out
             out.append(data)
+
+    def frames(self, wait_s: float = 0.15) -> list[bytes]:
+        """The frames of every datagram received, as raw bytes, in order."""
+        parser = M.MAVLink(None)  # no key: signed frames are split off as they are
+        return [bytes(m.get_msgbuf()) for d in self.datagrams(wait_s) for m in parser.parse_buffer(d) or ()]
 
     def send(self, frame: bytes) -> None:
         assert self.peer is not None, "the forwarder has not sent anything yet"
@@ -86,7 +91,7 @@ def _fleet(n: int, forward: list[str], *, signing: bool = False, **fw):
         gcs_ends.append(gcs)
         veh_ends.append(veh)
         codecs.append(_codec(i + 1, key=KEY if signing else None))
-    fleet = Fleet(gcs_ends, download_on_discovery=False, forwarder=open_forwarder(forward, **fw))
+    fleet = Fleet(gcs_ends, download_on_discovery=False, forwarder=open_forwarder(forward, **{"period_s": 0.0, **fw}))
     for veh, mav in zip(veh_ends, codecs, strict=True):
         veh.write(_hb(mav))
     assert sorted(e.sysid for e in fleet.poll(0.0) if e.kind == "discovered") == list(range(1, n + 1))
@@ -175,15 +180,41 @@ def test_our_traffic_is_shown_to_the_station_once_and_not_sent_to_the_aircraft_t
     try:
         station.frames(0.2)
         fleet.tick(5.0)
+        fleet.poll(5.0)  # what the loop queued goes out at its next pass
         got = station.frames()
         ours = [M.MAVLink(None).parse_buffer(f)[0] for f in got if f[5] == 255]
         assert [m.get_type() for m in ours].count("HEARTBEAT") == 1  # three links, one heartbeat shown
         for veh in vehs:
             assert [m.get_type() for m in _drain(veh)].count("HEARTBEAT") == 1
         fleet.send(1, [M.MAVLink_mission_count_message(2, 1, 3, 0)])
+        fleet.poll(5.1)
         shown = [M.MAVLink(None).parse_buffer(f)[0] for f in station.frames()]
         assert [(m.get_type(), m.target_system) for m in shown] == [("MISSION_COUNT", 2)]
         assert [m.get_type() for m in _drain(vehs[1])] == ["MISSION_COUNT"]
+    finally:
+        fleet.close()
+
+
+def test_frames_go_out_batched_in_whole_frame_datagrams_at_most_every_period(station):
+    now = [0.0]
+    fleet, vehs, codecs = _fleet(1, [station.spec], period_s=0.01, clock=lambda: now[0])
+    try:
+        station.frames(0.2)
+        sent = [M.MAVLink_global_position_int_message(i, 2, 3, 4, 5, 6, 7, 8, 9).pack(codecs[0]) for i in range(100)]
+        for f in sent:
+            vehs[0].write(f)
+        now[0] = 1.0
+        fleet.poll(1.0)
+        grams = station.datagrams()
+        assert len(grams) == -(-sum(map(len, sent)) // (1400 // len(sent[0]) * len(sent[0])))  # full datagrams, then the rest
+        assert all(len(g) <= 1400 for g in grams) and b"".join(grams) == b"".join(sent)  # whole frames, in order
+        vehs[0].write(sent[0])
+        now[0] = 1.005
+        fleet.poll(1.0)  # within the period: queued, not sent
+        assert station.datagrams(0.1) == []
+        now[0] = 1.011
+        fleet.poll(1.0)
+        assert station.datagrams() == [sent[0]]
     finally:
         fleet.close()
 
@@ -210,7 +241,7 @@ def test_a_station_not_listening_is_warned_about_once_and_the_loop_goes_on(caplo
             vehs[0].write(_hb(codecs[0]))
             fleet.poll(50.0)
             data, addr = late.recvfrom(65535)
-            assert data[5] == 1  # the aircraft's heartbeat arrives
+            assert 1 in [m.get_srcSystem() for m in M.MAVLink(None).parse_buffer(data)]  # the aircraft's heartbeat arrives
             late.sendto(_gcs_hb(_codec(PEER_SYSID, 190)), addr)
             deadline = time.monotonic() + 2.0
             while time.monotonic() < deadline and not _from_peer(vehs[0]):
@@ -251,9 +282,14 @@ def test_tcpin_serves_several_stations_and_a_slow_one_loses_frames_without_stall
                 pass
         elapsed_s = time.perf_counter() - t0
         assert elapsed_s < 5.0  # nothing blocked (5,000 passes; about 0.3 s when the machine is quiet)
-        fast.settimeout(1.0)
-        while len(received) < 5000 * len(frame):
-            received += fast.recv(65535)
+        fast.settimeout(0.05)
+        deadline = time.monotonic() + 2.0
+        while len(received) < 5000 * len(frame) and time.monotonic() < deadline:
+            fleet.poll(1.0)
+            try:
+                received += fast.recv(65535)
+            except TimeoutError:
+                pass
         assert bytes(received).count(frame) == 5000  # the fast station missed nothing
         assert fw.dropped > 0
         slow_warnings = [r for r in caplog.records if r.levelno == logging.WARNING]

@@ -315,7 +315,7 @@ class Fleet:
             self._own_id_warned.add(frame.source)
             _log.warning("--forward %s: that ground station uses our system id %d: the aircraft's answers to it and to us "
                          "cannot be told apart; give it another (MAVProxy --source-system 254, QGroundControl's "
-                         "MAVLink settings)", frame.source, self.own_sysid)
+                         "MAVLink settings) or this one another (--sysid)", frame.source, self.own_sysid)
         target = int(getattr(msg, "target_system", 0) or 0)
         if target == self.own_sysid:
             return []  # for this ground station, not for an aircraft

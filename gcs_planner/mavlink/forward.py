@@ -31,16 +31,26 @@ line when it works again; each TCP client has a bounded output buffer
 (``buffer_bytes``): a slow one loses whole frames (counted, one WARNING line
 per episode, an INFO line with the count when it has caught up) instead of
 stalling the daemon's loop.  Nothing here blocks.
+
+Frames are sent in batches: the frames queued for an endpoint go out together
+(one UDP datagram of at most ``_DATAGRAM_BYTES``, whole frames only, as
+QGroundControl, Mission Planner, MAVProxy and mavlink-router all read them;
+one TCP send), and the endpoints are read, at most every ``period_s`` (10 ms).
+Every socket call of the daemon's loop lets the planning thread take the
+interpreter lock, and getting it back can wait up to the interpreter's switch
+interval (5 ms): a send per frame (hundreds a second) would slow the loop's
+mission transfers by far more than the work itself costs.
 """
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_BUFFER_BYTES", "Forwarder", "PeerFrame", "changes_aircraft", "open_forwarder"]
+__all__ = ["DEFAULT_BUFFER_BYTES", "DEFAULT_PERIOD_S", "Forwarder", "PeerFrame", "changes_aircraft", "open_forwarder"]
 
 import errno
 import logging
 import socket
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from ..errors import LinkError
@@ -52,6 +62,8 @@ _log = logging.getLogger(__name__)
 
 DEFAULT_BUFFER_BYTES = 256 * 1024  # a TCP client's unsent bytes at most (about 5 s of three aircraft's telemetry)
 _MAX_DATAGRAM = 65535
+_DATAGRAM_BYTES = 1400  # a batch per UDP datagram at most: no IP fragmentation on an Ethernet or Wi-Fi path
+DEFAULT_PERIOD_S = 0.01  # the endpoints' I/O at most this often (and a full datagram at once)
 _WOULD_BLOCK = (BlockingIOError, InterruptedError)
 
 #: COMMAND_LONG / COMMAND_INT commands that change what an aircraft does.
@@ -160,13 +172,27 @@ class _UdpPeer(_Peer):
             self.sock.close()
             raise LinkError(f"--forward {spec}: cannot open: {exc.strerror or exc}") from exc
         self.mav = _parser()
+        self.out = bytearray()
+        self.out_frames = 0
 
     def send(self, frame: bytes) -> None:
+        if len(self.out) + len(frame) > _DATAGRAM_BYTES:
+            self.flush()
+        self.out += frame
+        self.out_frames += 1
+
+    def flush(self) -> None:
+        """Send the queued frames as one datagram."""
+        if not self.out:
+            return
+        data, frames = bytes(self.out), self.out_frames
+        self.out.clear()
+        self.out_frames = 0
         for attempt in range(2):
             try:
-                self.sock.send(frame)
+                self.sock.send(data)
             except _WOULD_BLOCK:
-                self.dropped += 1  # the socket's send buffer is full: a datagram lost, as on the radio
+                self.dropped += frames  # the socket's send buffer is full: a datagram lost, as on the radio
                 return
             except OSError as exc:
                 # ECONNREFUSED reports an earlier datagram's ICMP "port unreachable" (and clears it):
@@ -174,10 +200,10 @@ class _UdpPeer(_Peer):
                 if attempt == 0 and exc.errno == errno.ECONNREFUSED:
                     self._failed(f"{exc.strerror} (is the ground station listening there?)")
                     continue
-                self.dropped += 1
+                self.dropped += frames
                 self._failed(f"send failed: {exc.strerror or exc}")
                 return
-            self.sent += 1
+            self.sent += frames
             return
 
     def poll(self, out: list[PeerFrame], max_frames: int) -> None:
@@ -195,10 +221,8 @@ class _UdpPeer(_Peer):
             self._parse(self.mav, data, self.name, out)
             _reset(self.mav)  # a datagram holds whole frames
 
-    def flush(self) -> None:
-        pass
-
     def close(self) -> None:
+        self.flush()
         self.sock.close()
 
 
@@ -226,7 +250,6 @@ class _TcpClient(_Peer):
             return
         self.out += frame
         self.sent += 1
-        self.flush()
 
     def flush(self) -> None:
         if self.closed or not self.out:
@@ -264,9 +287,15 @@ class _TcpClient(_Peer):
         self.close()
 
     def close(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self.sock.close()
+        if self.closed:
+            return
+        self.closed = True
+        if self.out:
+            try:  # what is still queued, if the socket takes it now
+                self.sock.send(self.out)
+            except OSError:
+                pass
+        self.sock.close()
 
 
 class _TcpServer(_Peer):
@@ -341,13 +370,18 @@ class _TcpServer(_Peer):
 class Forwarder:
     """The forward endpoints of one ground station (mutable; owned by the fleet).
 
-    Build it with :func:`open_forwarder`.  ``send`` puts one raw frame to
-    every endpoint; ``poll`` returns what their ground stations sent (at most
-    ``max_frames``) and pushes on what waits in TCP buffers; neither blocks.
+    Build it with :func:`open_forwarder`.  ``send`` queues one raw frame for
+    every endpoint; ``poll``, at most every ``period_s`` of ``clock``, sends
+    what is queued and returns what their ground stations sent (at most
+    ``max_frames``); neither blocks.
     """
 
-    def __init__(self, peers: Sequence[_UdpPeer | _TcpServer]) -> None:
+    def __init__(self, peers: Sequence[_UdpPeer | _TcpServer], *, period_s: float = DEFAULT_PERIOD_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self._peers = list(peers)
+        self.period_s = period_s
+        self._clock = clock
+        self._next_io_s = -float("inf")
 
     @property
     def specs(self) -> list[str]:
@@ -382,12 +416,21 @@ class Forwarder:
             p.send(data)
 
     def poll(self, *, max_frames: int = 500) -> list[PeerFrame]:
-        """What the endpoints' ground stations sent since the last poll (bounded); flushes TCP buffers."""
+        """Send what is queued and read what the ground stations sent (bounded), when ``period_s`` has passed."""
+        now = self._clock()
+        if now < self._next_io_s:
+            return []
+        self._next_io_s = now + self.period_s
         out: list[PeerFrame] = []
         for p in self._peers:
             p.flush()
             p.poll(out, max_frames)
         return out
+
+    def flush(self) -> None:
+        """Send what is queued now."""
+        for p in self._peers:
+            p.flush()
 
     def close(self) -> None:
         for p in self._peers:
@@ -407,7 +450,8 @@ def _open_one(spec: str, buffer_bytes: int) -> _UdpPeer | _TcpServer:
     return _UdpPeer(spec, host, port)
 
 
-def open_forwarder(specs: Sequence[str], *, buffer_bytes: int = DEFAULT_BUFFER_BYTES) -> Forwarder:
+def open_forwarder(specs: Sequence[str], *, buffer_bytes: int = DEFAULT_BUFFER_BYTES, period_s: float = DEFAULT_PERIOD_S,
+                   clock: Callable[[], float] = time.monotonic) -> Forwarder:
     """Open every ``--forward`` endpoint (one INFO line each).
 
     Parameters
@@ -416,6 +460,10 @@ def open_forwarder(specs: Sequence[str], *, buffer_bytes: int = DEFAULT_BUFFER_B
         ``udp:HOST:PORT`` / ``udpout:HOST:PORT`` or ``tcpin:HOST:PORT`` (port 0: any free port).
     buffer_bytes : int
         A TCP client's unsent bytes at most; beyond, frames are dropped.
+    period_s : float, s
+        The endpoints' sends and reads at most this often (0: at every poll).
+    clock : callable returning seconds
+        Times ``period_s`` (wall time).
 
     Raises
     ------
@@ -437,4 +485,4 @@ def open_forwarder(specs: Sequence[str], *, buffer_bytes: int = DEFAULT_BUFFER_B
             _log.info("forwarding MAVLink: %s (listening on %s:%d for ground stations)", p.name, host, port)
         else:
             _log.info("forwarding MAVLink: %s (sending to the ground station there)", p.name)
-    return Forwarder(peers)
+    return Forwarder(peers, period_s=period_s, clock=clock)
