@@ -175,7 +175,7 @@ class _UdpPeer(_Peer):
         self.out = bytearray()
         self.out_frames = 0
 
-    def send(self, frame: bytes) -> None:
+    def send(self, frame: bytes | bytearray) -> None:
         if len(self.out) + len(frame) > _DATAGRAM_BYTES:
             self.flush()
         self.out += frame
@@ -409,11 +409,10 @@ class Forwarder:
 
     def send(self, frame: bytes | bytearray) -> None:
         """Forward one raw MAVLink frame to every endpoint (and every client of each)."""
-        data = bytes(frame)
-        if not data:
+        if not frame:
             return
         for p in self._peers:
-            p.send(data)
+            p.send(frame)  # appended to each endpoint's queue: a copy there
 
     def poll(self, *, max_frames: int = 500) -> list[PeerFrame]:
         """Send what is queued and read what the ground stations sent (bounded), when ``period_s`` has passed."""
