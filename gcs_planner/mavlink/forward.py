@@ -26,7 +26,7 @@ swallows every socket error (a ground station not listening yet is never
 told), and its ``tcpin`` serves one client at a time and blocks in ``send``
 on a slow one.  Here an endpoint that fails (ECONNREFUSED from a UDP peer not
 listening, a TCP peer gone) is logged once as a WARNING line and used again
-(UDP: every frame is a new try; TCP: the port keeps listening), with an INFO
+(UDP: every datagram is a new try; TCP: the port keeps listening), with an INFO
 line when it works again; each TCP client has a bounded output buffer
 (``buffer_bytes``): a slow one loses whole frames (counted, one WARNING line
 per episode, an INFO line with the count when it has caught up) instead of
@@ -35,7 +35,8 @@ stalling the daemon's loop.  Nothing here blocks.
 Frames are sent in batches: the frames queued for an endpoint go out together
 (one UDP datagram of at most ``_DATAGRAM_BYTES``, whole frames only, as
 QGroundControl, Mission Planner, MAVProxy and mavlink-router all read them;
-one TCP send), and the endpoints are read, at most every ``period_s`` (10 ms).
+one TCP send), and the endpoints are sent to and read at most every
+``period_s`` (10 ms; a full datagram goes at once).
 Every socket call of the daemon's loop lets the planning thread take the
 interpreter lock, and getting it back can wait up to the interpreter's switch
 interval (5 ms): a send per frame (hundreds a second) would slow the loop's
@@ -146,7 +147,7 @@ class _Peer:
 
     def _failed(self, why: str) -> None:
         if self.failing is None:
-            _log.warning("--forward %s: %s; trying again with every frame", self.name, why)
+            _log.warning("--forward %s: %s; trying again with every datagram", self.name, why)
         self.failing = why
 
     def _works(self) -> None:
@@ -408,7 +409,7 @@ class Forwarder:
         return sum(p.sent + sum(c.sent for c in getattr(p, "clients", ())) for p in self._peers)
 
     def send(self, frame: bytes | bytearray) -> None:
-        """Forward one raw MAVLink frame to every endpoint (and every client of each)."""
+        """Queue one raw MAVLink frame for every endpoint (and every client of each); sent at the next ``poll``."""
         if not frame:
             return
         for p in self._peers:
