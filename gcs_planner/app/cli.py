@@ -189,6 +189,9 @@ def _add_run_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--speedup", type=positive_float(), metavar="K", default=None,
                    help="the planning clock runs K times wall time (for a simulator run with --speedup K); with "
                    "--clock feed, its rate between feed records (default 1)")
+    p.add_argument("--forward", action="append", default=[], metavar="SPEC",
+                   help="also show the aircraft to another ground station and let it talk to them: udp:HOST:PORT "
+                   "(QGroundControl listens on udp:127.0.0.1:14550) or tcpin:HOST:PORT (listen); repeatable")
     p.add_argument("-v", "--verbose", action="count", default=0)
     _add_web_options(p)
 
@@ -260,6 +263,8 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--speedup", type=positive_float(), default=20.0, help="simulated seconds per wall second (default 20)")
     demo.add_argument("--out", default="demo-out", metavar="DIR", help="summary, plot and plans (default ./demo-out)")
     demo.add_argument("--json-log", action="store_true", help="structured JSON-lines log on stderr")
+    demo.add_argument("--forward", action="append", default=[], metavar="SPEC",
+                      help="show the simulated fleet to another ground station: udp:HOST:PORT or tcpin:HOST:PORT")
     demo.add_argument("-v", "--verbose", action="count", default=0)
     _add_web_options(demo)
     demo.set_defaults(func=_cmd_demo)
@@ -347,6 +352,7 @@ def _run_daemon(args: argparse.Namespace, web: Any, speedup: float, clock_kind: 
         tlog=args.tlog,
         sysid=args.sysid,
         clock=make_clock(clock_kind, speedup=speedup),
+        forward=args.forward,
     )
     if web is not None:
         web.attach(daemon, source="daemon", tile_url=config.runtime.web.tile_url)
@@ -499,10 +505,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         if live:
             with Live(console=console, refresh_per_second=4, transient=False) as view:
                 result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                                  should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon)
+                                  should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon,
+                              forward=args.forward)
         else:
             result = run_demo(config.scenario, config.runtime, minutes=args.minutes, speedup=args.speedup, out_dir=Path(args.out),
-                              should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon)
+                              should_stop=stop.is_set, on_progress=progress, on_daemon=on_daemon,
+                              forward=args.forward)
     finally:
         if web is not None:
             web.stop()

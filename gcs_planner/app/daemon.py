@@ -622,8 +622,9 @@ class Daemon:
         if ev.kind == "mission_download_failed":
             self.overrides.download_failed(ev.sysid)
             return
-        if ev.kind == "operator_command" and rec is not None:
-            self._act_on(rec, self.overrides.operator_command(rec.sysid, ev.detail, self.protocol_clock()))
+        if ev.kind == "operator_command":  # another ground station on the forward link: its mission writes count
+            if rec is not None:
+                self._act_on(rec, self.overrides.operator_command(rec.sysid, ev.detail, self.protocol_clock()))
             return
         if ev.kind in ("lost", "position_lost") and not self.options.replan_on_loss:
             return

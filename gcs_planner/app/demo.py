@@ -28,7 +28,7 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -136,6 +136,7 @@ def run_demo(
     should_stop: Callable[[], bool] = lambda: False,
     on_progress: Callable[[DemoProgress], None] | None = None,
     on_daemon: Callable[[Daemon], Callable[[], None] | None] | None = None,
+    forward: Sequence[str] = (),
 ) -> DemoResult:
     """Fly the scenario for ``minutes`` of simulated time; returns the summary.
 
@@ -149,6 +150,9 @@ def run_demo(
     simulation starts); the callable it returns, if any, runs on the daemon's
     loop after every pass, after the second's sample (the web map's publisher).
     The daemon is closed again when ``on_daemon`` raises.
+
+    ``forward``: ``--forward`` endpoints: another ground station sees the
+    simulated fleet (:func:`~gcs_planner.app.runtime.build_daemon`).
 
     Raises
     ------
@@ -172,6 +176,7 @@ def run_demo(
         plan_out=out_dir / "plans",
         clock=lambda: sim.now_s,
         record=MissionRecord(None),  # the simulated fleet is not the operator's: keep nothing
+        forward=forward,
     )
     try:
         hook = on_daemon(daemon) if on_daemon is not None else None
