@@ -8,7 +8,8 @@ verifies; then MAVProxy connects to the forward port (``--master
 udpin:127.0.0.1:PORT --source-system 254``), sees the three aircraft, lists
 each one's waypoints (``vehicle N``, ``wp list``), which are what the planner
 uploaded, and switches aircraft 2 to LOITER, which the observer sees in its
-heartbeats.
+heartbeats; the planner sets it aside (an operator's override) and takes it
+back when MAVProxy puts it in AUTO again, on the planner's mission.
 """
 
 from __future__ import annotations
@@ -175,6 +176,19 @@ def test_mavproxy_on_a_forward_port_sees_the_fleet_lists_its_missions_and_change
         told = [e for e in events if e.kind == "operator_command"]
         assert told and {e.sysid for e in told} == {2}, told
         assert all(e.detail.endswith(f"from udp:127.0.0.1:{fwd_port}") for e in told)
+        # an operator's override: the planner sets aircraft 2 aside within 2 s, and takes it back on AUTO
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and 2 not in daemon.set_aside:
+            step()
+            time.sleep(0.002)
+        assert daemon.set_aside.get(2, "").startswith("mode changed to LOITER"), daemon.set_aside
+        assert next(r for r in daemon.status() if r.sysid == 2).control == "operator"
+        mavproxy.type("mode AUTO")
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and 2 in daemon.set_aside:
+            step()
+            time.sleep(0.002)
+        assert 2 not in daemon.set_aside and modes.get(2) != LOITER, (daemon.set_aside, modes)
     finally:
         if mavproxy is not None:
             mavproxy.close()
