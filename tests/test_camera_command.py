@@ -48,9 +48,9 @@ def _run(*, manager: bool, seconds: float = 14.0, options: DaemonOptions | None 
     sent: list = []
     real_send = fleet.send
 
-    def spy(i, msgs):
+    def spy(i, msgs, **kw):
         sent.extend(msgs)
-        real_send(i, msgs)
+        real_send(i, msgs, **kw)
 
     fleet.send = spy  # type: ignore[method-assign]
     for _ in range(int(seconds * sim.settings.rate_hz)):
