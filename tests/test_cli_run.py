@@ -134,8 +134,24 @@ def test_demo_on_a_terminal_shows_the_live_table_and_progress(tmp_path: Path) ->
         (["--connect", "udp:127.0.0.1:14550", "--config", "configs/paper.yaml", "--speedup", "0"], "--speedup"),
     ],
 )
+def test_bad_daemon_arguments_exit_2(args: list[str], message: str, capsys: pytest.CaptureFixture[str],
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """In-process (``main``, as the console script calls it): each a one-line message and status 2."""
+    from gcs_planner.app.cli import main
+
+    monkeypatch.chdir(ROOT)
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert message in err and "Traceback" not in err
+
+
 @pytest.mark.slow
-def test_bad_daemon_arguments_exit_2(args: list[str], message: str) -> None:
-    proc = subprocess.run([str(EXE), *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+def test_the_console_script_reports_a_bad_argument_without_a_traceback() -> None:
+    proc = subprocess.run([str(EXE), "--connect", "carrier-pigeon:1", "--config", "configs/paper.yaml"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert "unknown connection string" in proc.stderr and "Traceback" not in proc.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -26,10 +27,14 @@ def test_figure8_draws_the_defaults_beside_paper_mode_and_refuses_other_maps(tmp
     paper_cfg.write_text(yaml.safe_dump(doc, sort_keys=False))
     common = ["--maps", "1", "--minutes", "0.2", "--workers", "1", "--quiet", "--snapshots", "0"]
     for args in (["--seed", "3", "--out", str(tmp_path / "ours")],
-                 [str(paper_cfg), "--guidance", "tree", "--seed", "3", "--out", str(tmp_path / "paper")],
-                 ["--seed", "4", "--out", str(tmp_path / "other")]):
+                 [str(paper_cfg), "--guidance", "tree", "--seed", "3", "--out", str(tmp_path / "paper")]):
         r = _run([*args, *common])
         assert r.returncode == 0, r.stderr
+    # another run's summary: the same document with another seed (the maps are drawn from it)
+    other = json.loads((tmp_path / "ours" / "summary.json").read_text())
+    other["config"]["montecarlo"]["seed"] = 4
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "summary.json").write_text(json.dumps(other))
     out = tmp_path / "fig" / "figure8.png"
     r = subprocess.run([sys.executable, "benchmarks/figure8.py", str(tmp_path / "ours"), str(tmp_path / "paper"), str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)

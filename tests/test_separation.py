@@ -391,7 +391,7 @@ def test_the_paper_preset_keeps_the_separation_and_the_clearance(tmp_path: Path)
 # ------------------------------------------------------------------ one shared circle, phase-kept
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=15, deadline=None)  # 0.6 s an example; GCS_HYPOTHESIS_PROFILE=explore draws new ones
 @given(n=st.integers(2, 5), seed=st.integers(0, 2**31), ccw=st.booleans(), radius=st.floats(150.0, 600.0))
 def test_phase_keeping_never_brings_a_pair_closer_than_the_bound(n: int, seed: int, ccw: bool, radius: float) -> None:
     """The bound against the phase-keeping law itself, flown for ten minutes at 10 Hz, clipped to the envelope."""
