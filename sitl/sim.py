@@ -487,7 +487,8 @@ class Simulation:
             self._steps += 1
             now = self.clock.advance(self.dt_s)
             self._tlm_cache.clear()
-            self._step_gimbals(new)
+            if self._steps % self._nav_every == 0:  # the mounts at the navigation rate (10 Hz), as ArduPilot's mount loop
+                self._step_gimbals(new, self.dt_s * self._nav_every)
             if self.world is not None and self._steps % self._world_every == 0:
                 uav = np.column_stack([new.x_m, new.y_m, new.alt_m + self._home_above_origin_m])[~new.on_ground]
                 bore = self._camera_boresights() if self.settings.targets.evasion_trigger == "camera" else None
@@ -514,15 +515,15 @@ class Simulation:
             for srv in self.servers:
                 srv.tick(now)
 
-    def _step_gimbals(self, s: FleetState) -> None:
-        """Turn every commanded mount for one step (the others rest, straight down)."""
+    def _step_gimbals(self, s: FleetState, dt_s: float) -> None:
+        """Turn every commanded mount for ``dt_s`` (the others rest, straight down)."""
         h = self._home_above_origin_m
         for i, srv in enumerate(self.servers):
             g = srv.gimbal
             if g.command is None and g.roi is None:
                 continue
             heading = 90.0 - math.degrees(float(s.psi_rad[i]))
-            g.step(self.dt_s, heading_deg=heading, uav_xyz=(float(s.x_m[i]), float(s.y_m[i]), float(s.alt_m[i]) + h))
+            g.step(dt_s, heading_deg=heading, uav_xyz=(float(s.x_m[i]), float(s.y_m[i]), float(s.alt_m[i]) + h))
 
     def _camera_boresights(self) -> np.ndarray:
         """(a, 3) unit ENU boresights the airborne aircraft's mounts have reached (at rest: straight down, or the nearest pitch limit)."""

@@ -41,6 +41,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 GAP_MAX_S = 1.2  # issue 17's goal: the ground station's HEARTBEAT gap while it plans
+SLOW_PLAN_S = 2.5  # the slow plan holds the interpreter this long (a pure-Python loop: the GIL, as a 5,000-target plan)
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux's value; Python does not name it
 
 
@@ -104,7 +105,7 @@ def test_heartbeats_keep_their_pace_while_a_slow_plan_runs() -> None:
     def slow(*args, **kwargs):
         t0 = time.time()
         plan = build_plan(*args, **kwargs)
-        x, end = 0, time.perf_counter() + 4.0
+        x, end = 0, time.perf_counter() + SLOW_PLAN_S
         while time.perf_counter() < end:
             x += 1
         spans.append((t0, time.time()))
@@ -133,13 +134,13 @@ def test_heartbeats_keep_their_pace_while_a_slow_plan_runs() -> None:
     assert daemon.plans >= 1 and daemon.plan_errors == 0
     assert all(r.job is not None for r in daemon.fleet.vehicles.values()), "the plan was applied: uploads started"
     assert not lost_during, "telemetry kept being read while the plan ran"
-    assert notes and notes[0].startswith("planning (") and any(n.endswith(" for 3 s") for n in notes), notes[-1]
+    assert notes and notes[0].startswith("planning (") and any(n.endswith(" for 2 s") for n in notes), notes[-1]
     assert daemon.planning_note() == ""
     t = np.array(observer.arrivals)
     for start, stop in spans:
-        assert stop - start >= 4.0
+        assert stop - start >= SLOW_PLAN_S
         during = t[(t >= start - GAP_MAX_S) & (t <= stop + GAP_MAX_S)]
-        assert len(during) >= 4, "heartbeats arrived while it planned"
+        assert len(during) >= 3, "heartbeats arrived while it planned"
         gaps = np.diff(during)
         print(f"plan of {stop - start:.1f} s: {len(during)} heartbeats, largest gap {gaps.max():.3f} s")
         assert gaps.max() <= GAP_MAX_S

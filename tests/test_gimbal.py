@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from gcs_planner.config.loader import config_from_mapping, load_scenario
 from gcs_planner.errors import ConfigError, InputError
 from gcs_planner.model import Gimbal
+from gcs_planner.planning.gimbal import _HORIZONTAL_EPS  # noqa: PLC2701 - the threshold the test allows for
 from gcs_planner.planning.gimbal import (
     GimbalAttitude,
     GimbalCommand,
@@ -177,7 +178,8 @@ def test_vectors_and_angles_round_trip(v):
     vec = np.array([v])
     p, y = pitch_yaw_from_vectors(vec)
     assert -90.0 <= p[0] <= 90.0 and -180.0 <= y[0] < 180.0
-    np.testing.assert_allclose(vectors_from_pitch_yaw(p, y), vec / np.linalg.norm(vec), atol=1e-9)
+    # a horizontal part below _HORIZONTAL_EPS counts as vertical (its azimuth the fallback): off by up to twice it
+    np.testing.assert_allclose(vectors_from_pitch_yaw(p, y), vec / np.linalg.norm(vec), atol=2 * _HORIZONTAL_EPS + 1e-12)
     p2, y2 = pitch_yaw_from_quaternion(quaternion_from_pitch_yaw(p, y))
     assert p2[0] == pytest.approx(p[0], abs=1e-6)
     if abs(p[0]) < 89.9:  # the yaw of a vertical attitude is arbitrary
