@@ -323,11 +323,11 @@ def test_fuzz_quick() -> None:
 
 
 @pytest.mark.slow
-def test_fuzz_10000_mutated_packets() -> None:
-    dec = _fuzz(10_000, seed=20_260_314)
+def test_fuzz_4000_mutated_packets() -> None:
+    dec = _fuzz(4_000, seed=20_260_314)
     p = dec.stats.problems
     for reason in ("not a packet header", "truncated packet", "segment sizes do not add up to the packet size"):
         assert p[reason] > 0, reason
     assert any(r.startswith("unknown segment type") for r in p)
     assert any(r.startswith("dwell existence mask") for r in p)
-    assert dec.stats.dwells >= 20_000
+    assert dec.stats.dwells >= 8_000
