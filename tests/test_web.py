@@ -176,7 +176,7 @@ def test_the_daemons_chart_is_the_plans_predicted_visible_fraction(served: _Serv
     doc = _wait(settled, 15.0, "the predicted F of the current plan")  # (a plan newer than its first point waits a second)
     assert doc["source"] == "daemon" and doc["visible"]["kind"] == "predicted"
     t = [p[0] for p in doc["visible"]["history"]]
-    assert all(b - a >= 1.0 for a, b in zip(t, t[1:]))  # one point a daemon second
+    assert all(b - a >= 0.9 for a, b in zip(t, t[1:]))  # one point a daemon second (the document rounds to 0.1 s)
     assert all(p[1] is None or 0.0 <= p[1] <= 1.0 for p in doc["visible"]["history"])  # None: a plan without targets
 
 

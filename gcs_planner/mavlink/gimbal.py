@@ -47,6 +47,7 @@ from typing import Literal
 import numpy as np
 
 from ..planning.gimbal import pitch_yaw_from_quaternion
+from ..text import num
 from .link import MavMessage, mavlink2
 
 M = mavlink2
@@ -303,12 +304,12 @@ class CameraControl:
         else:
             text = "gimbal v2"
             if self.last_command is not None:
-                text += f" p{self.last_command[0]:+.0f} y{self.last_command[1] % 360.0:.0f}"
+                text += f" p{num(self.last_command[0], '+.0f')} y{num(self.last_command[1] % 360.0)}"
         earth = self.reached_earth_yaw_deg()
         if self.reached is not None and earth is not None:
-            text += f" at p{self.reached.pitch_deg:+.0f} y{earth:.0f}"
+            text += f" at p{num(self.reached.pitch_deg, '+.0f')} y{num(earth)}"
         elif self.reached is not None:
-            text += f" at p{self.reached.pitch_deg:+.0f} y{self.reached.yaw_deg:+.0f} (body)"
+            text += f" at p{num(self.reached.pitch_deg, '+.0f')} y{num(self.reached.yaw_deg, '+.0f')} (body)"
         if self.last_ack and self.last_ack != "ACCEPTED":
             text += f" {self.last_ack}"
         return text

@@ -23,6 +23,7 @@ import numpy as np
 from ..mav_enums import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT
 from ..model import Airframe, AssignmentResult, Grouping, Plan, SeparationReport, Tracks, VehicleState
 from ..scenario import Scenario
+from ..text import num
 from .assign import assign_groups
 from .geofence import Geofence, check_mission, clip_circles, fence_contains
 from .city import buildings_containing, search_grid, tall_buildings
@@ -623,7 +624,7 @@ def _separate(
             if inside is not None:
                 warnings.append(
                     f"vehicle {v.id}: transition planned to another join point of its circle to stay inside the geofence "
-                    f"({inside.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
+                    f"({num(inside.join_time_s - new_transitions[i].join_time_s, '+.0f')} s to join)"
                 )
                 new_transitions[i] = inside
         allowed[i] = clears(i, new_transitions[i])
@@ -641,7 +642,7 @@ def _separate(
         warnings.append(
             f"vehicle {v.id}: transition planned round a "
             f"{leg_floor_m(tr.states[:, 1:3], buildings, planner.clearance_m) - planner.clearance_m:.0f} m building "
-            f"({best.join_time_s - tr.join_time_s:+.0f} s to join)"
+            f"({num(best.join_time_s - tr.join_time_s, '+.0f')} s to join)"
         )
         new_transitions[i] = best
         allowed[i] = clears(i, best)
@@ -678,7 +679,7 @@ def _separate(
             if best is not None:
                 warnings.append(
                     f"vehicle {vid}: transition planned round buildings to fly a layer of its own "
-                    f"({best.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
+                    f"({num(best.join_time_s - new_transitions[i].join_time_s, '+.0f')} s to join)"
                 )
                 new_transitions[i] = best
                 allowed[i] = clears(i, best)
@@ -844,7 +845,7 @@ def _separate(
                 warnings.append(
                     f"vehicles {p.vehicles[0]} and {p.vehicles[1]}: predicted loss of separation in {p.conflict_at_s:.0f} s; "
                     f"vehicle {who} joins its circle another way round to keep clear "
-                    f"({best.join_time_s - new_transitions[i].join_time_s:+.0f} s to join)"
+                    f"({num(best.join_time_s - new_transitions[i].join_time_s, '+.0f')} s to join)"
                 )
                 new_transitions[i] = best
                 done = True
@@ -985,7 +986,7 @@ def _part_soonest(
                 f"vehicles {p.vehicles[0]} and {p.vehicles[1]} start inside the separation minima on one altitude layer: "
                 f"vehicle {vids[i]} joins its circle another way round to part sooner "
                 f"(predicted well apart in {wide_s:.0f} s instead of {now[0]:.0f} s, "
-                f"{tr.join_time_s - transitions[i].join_time_s:+.0f} s to join)"
+                f"{num(tr.join_time_s - transitions[i].join_time_s, '+.0f')} s to join)"
             )
             transitions = list(transitions)
             transitions[i] = tr

@@ -34,6 +34,7 @@ import numpy as np
 
 from gcs_planner.cli_args import bounded_float, bounded_int
 from gcs_planner.scenario import Scenario
+from gcs_planner.text import num
 
 from .fleet import MAX_AIRCRAFT
 from .metrics import summarise
@@ -243,7 +244,7 @@ def sweep_markdown(doc: dict[str, Any]) -> str:
         "| " + " | ".join("---" for _ in head) + " |",
     ]
     for values, p, d in cell_pairs(doc):
-        gain = "-" if p["mean"] is None or d["mean"] is None else f"{100 * (d['mean'] - p['mean']):+.1f}"
+        gain = "-" if p["mean"] is None or d["mean"] is None else num(100 * (d['mean'] - p['mean']), '+.1f')
         row = [*(_value(values[k]) for k in keys), _pct(d["built_fraction"]), _pct(p["mean"]), _pct(p["lower_3sigma"]),
                _pct(d["mean"]), _pct(d["lower_3sigma"]), gain]
         lines.append("| " + " | ".join(row) + " |")
