@@ -122,11 +122,11 @@ class ControlQueue:
         exception is passed to the requester too, and the loop goes on.
         """
         n = 0
-        while True:
+        while not self._queue.empty():  # on every pass of the loop: nearly always empty
             try:
                 request, future = self._queue.get_nowait()
             except queue.Empty:
-                return n
+                break
             n += 1
             if not future.set_running_or_notify_cancel():
                 continue
@@ -134,3 +134,4 @@ class ControlQueue:
                 future.set_result(handle(request))
             except Exception as exc:  # noqa: BLE001 - handed to the requester, who reports it; the loop goes on
                 future.set_exception(exc)
+        return n

@@ -613,10 +613,8 @@ class Daemon:
         if rec is not None and ev.kind in ("discovered", "rebooted"):
             self._discover_camera(rec)
         if ev.kind == "mission_downloaded" and rec is not None:
-            self._adopt_onboard(rec)
+            ours = self._adopt_onboard(rec)
             if rec.sysid in self.set_aside:
-                skip_home = rec.telemetry.snapshot().flavour != "px4"
-                ours = self.record.match(rec.sysid, rec.onboard_mission or (), skip_home=skip_home) is not None
                 self._act_on(rec, self.overrides.downloaded(rec.sysid, ours=ours))
             return
         if ev.kind == "mission_download_failed":
@@ -630,25 +628,25 @@ class Daemon:
             return
         self._pending_event = f"sys {ev.sysid} {ev.kind.replace('_', ' ')}"
 
-    def _adopt_onboard(self, rec: VehicleRecord) -> None:
-        """Judge a downloaded mission: ours (the record holds it: adopt it), none, or the operator's."""
+    def _adopt_onboard(self, rec: VehicleRecord) -> bool:
+        """Judge a downloaded mission: ours (the record holds it: adopt it; True), none, or the operator's."""
         items = rec.onboard_mission or ()
         self.foreign.pop(rec.sysid, None)
         self.left_alone.discard(rec.sysid)
         flavour = rec.telemetry.snapshot().flavour
         skip_home = flavour != "px4"  # ArduPilot's item 0 is home, rewritten by the aircraft
         if len(items) <= (1 if skip_home else 0):
-            return  # no mission (ArduPilot: home only)
+            return False  # no mission (ArduPilot: home only)
         ours = self.record.match(rec.sysid, items, skip_home=skip_home)
         if ours is None:
             self._not_ours(rec, len(items))
-            return
+            return False
         loiters = [it for it in items if it.command == MAV_CMD_NAV_LOITER_UNLIM]
         rec.last_upload = f"adopted ({ours.state} {ours.uploaded_utc})"
         if not loiters:
             _log.info("sys %d flies a mission of %d items that this ground station uploaded (%s), without a loiter",
                       rec.sysid, len(items), ours.uploaded_utc)
-            return
+            return True
         lo = loiters[-1]
         o = self.scenario.origin
         e, n, _ = geodetic_to_enu(lo.x * 1e-7, lo.y * 1e-7, 0.0, lat0_deg=o.lat_deg, lon0_deg=o.lon_deg, alt0_m=o.alt_m)
@@ -659,6 +657,7 @@ class Daemon:
         _log.info("sys %d already flies a loiter at (%s) r %.0f m, of the mission this ground station uploaded (%s)",
                   rec.sysid, f"{num(e)}, {num(n)}", abs(lo.param3), ours.uploaded_utc,
                   extra={"fields": {"event": "adopted", "sysid": rec.sysid, "items": len(items), "uploaded_utc": ours.uploaded_utc}})
+        return True
 
     def _not_ours(self, rec: VehicleRecord, count: int) -> None:
         """A mission this ground station did not upload: replaced at the next plan, or (take_over off) left alone."""
@@ -1274,7 +1273,7 @@ class Daemon:
             if req.action == "set_aside":
                 if req.sysid in self.set_aside:
                     return f"sys {req.sysid} already set aside ({self.set_aside[req.sysid]})"
-                self.set_aside_vehicle(rec, f"set aside{who}", fields=fields)
+                self.set_aside_vehicle(rec, f"set aside{who}", by="control", fields=fields)
                 return f"sys {req.sysid} set aside: not planned for, nothing uploaded to it"
             if req.sysid not in self.set_aside:
                 return f"sys {req.sysid} is not set aside"
@@ -1322,23 +1321,21 @@ class Daemon:
             return
         fields = {"event": f"operator_{verdict.kind}", "sysid": rec.sysid, "why": verdict.why}
         if verdict.kind == "set_aside":
-            self.set_aside_vehicle(rec, verdict.why, fields=fields)
+            self.set_aside_vehicle(rec, verdict.why, by="operator", fields=fields)
         elif verdict.kind == "release":
             self.release_vehicle(rec, verdict.why, fields=fields)
         elif verdict.kind == "check":
             _log.info("sys %d: %s", rec.sysid, verdict.why, extra={"fields": fields})
-            pnow = self.protocol_clock()
-            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid,
-                                 own_system=self.fleet.own_sysid, rtt=rec.rtt)
-            rec.machines.append(dl)
-            self.fleet.send_to(rec, dl.start(pnow))
+            self.fleet.download_mission(rec, self.protocol_clock())
         else:
             _log.warning("sys %d: %s", rec.sysid, verdict.why, extra={"fields": fields})
 
-    def set_aside_vehicle(self, rec: VehicleRecord, why: str, *, fields: dict[str, Any] | None = None) -> None:
-        """Stop planning for ``rec`` (an operator holds it): its upload in progress abandoned, the others re-planned."""
+    def set_aside_vehicle(self, rec: VehicleRecord, why: str, *, by: str, fields: dict[str, Any] | None = None) -> None:
+        """Stop planning for ``rec``: its upload in progress abandoned, the others re-planned.
+
+        ``by``: ``"operator"`` (an override noticed, :mod:`.overrides`) or ``"control"`` (the page).
+        """
         self.set_aside[rec.sysid] = why
-        by = "control" if (fields or {}).get("event") == "control" else "operator"
         if self.overrides.aside_by(rec.sysid) != by:
             self.overrides.set_aside(rec.sysid, by)
         if rec.job is not None and not rec.job.done:

@@ -388,9 +388,13 @@ class Fleet:
         rec.machines.append(setup)
         self.send_to(rec, setup.start(now_s))
         if self.download_on_discovery and rec.job is None:
-            dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.own_sysid, rtt=rec.rtt)
-            rec.machines.append(dl)
-            self.send_to(rec, dl.start(now_s))
+            self.download_mission(rec, now_s)
+
+    def download_mission(self, rec: VehicleRecord, now_s: float) -> None:
+        """Read the mission ``rec`` holds: a ``mission_downloaded`` event (or ``mission_download_failed``) follows."""
+        dl = DownloadMachine(target_system=rec.sysid, target_component=rec.telemetry.compid, own_system=self.own_sysid, rtt=rec.rtt)
+        rec.machines.append(dl)
+        self.send_to(rec, dl.start(now_s))
 
     def _reap(self, rec: VehicleRecord) -> list[FleetEvent]:
         events = []
