@@ -7,7 +7,9 @@ work (MAV_CMD_DO_CHANGE_SPEED once a second of the daemon's clock), and each fli
 (issue 15: the plan's ``altitudes_m``, 100/80/60 m, read from the plan JSON the daemon writes), so that the
 three on one circle are never inside both separation minima once there. Everything is judged in the
 autopilots' own time (GLOBAL_POSITION_INT.time_boot_ms of each) from a second link of each aircraft
-(SERIAL1, which ArduPlane streams on unasked), so a loaded machine only makes the test take longer.
+(SERIAL1, which ArduPlane streams on unasked), so a loaded machine only makes the test take longer, as long
+as it keeps the three autopilots at the one rate asked (x5, printed as measured): three clocks at different
+rates are a world no aircraft flies in, and the ground station, which sees them in wall time, would fight it.
 """
 
 from __future__ import annotations
@@ -33,7 +35,11 @@ pytestmark = [pytest.mark.autopilot, pytest.mark.integration, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).with_name("gcs-planner")
-SPEEDUP = 10.0  # the SITLs' and the ground station's (--speedup: its planning and phase-keeping clock)
+# the SITLs' and the ground station's (--speedup: its planning and phase-keeping clock); below what a loaded
+# machine sustains, so the three autopilots' clocks keep one rate (at x10 a CI run had them at x8.5-8.9: a 4%
+# difference that the ground station's wall-clock view sees as one aircraft flying 4% slower, a bias phase
+# keeping's proportional law holds only at a phase error of about 10 deg)
+SPEEDUP = 5.0
 RADIUS_M = 150.0  # the shared circle's radius, fixed (turn_radius_min_m = shared_radius_max_m)
 ON_CIRCLE_FRACTION = 0.2  # "on the circle": within 20% of the planned radius (ArduPlane flies ~9% wide)
 SETTLE_S = 90.0  # autopilot seconds after the last aircraft reached the circle (phase keeping settled in ~60)
@@ -45,7 +51,7 @@ HORIZONTAL_M, VERTICAL_M, ALT_TOLERANCE_M = 150.0, 20.0, 5.0  # planner.separati
 # within this, and no pair closer than the layers less two such errors; printed: the seconds inside both minima
 # by altitude_tolerance_m (5 m) and by 1 m
 LAYER_TOLERANCE_M = 8.0
-WALL_TIMEOUT_S = 180.0  # on a quiet machine it is done in about 30 s
+WALL_TIMEOUT_S = 180.0  # done in 55-65 s, quiet or loaded
 
 
 def _track_file(path: Path, origin: tuple[float, float, float], targets_m: list[tuple[float, float]]) -> Path:
@@ -155,7 +161,7 @@ def test_three_arduplanes_fly_the_shared_circle_evenly_spaced(tmp_path: Path) ->
         watch_ports = {}
         for i in range(3):
             watch_ports[i + 1] = free_udp_port()
-            aps.append(start_arduplane(tmp_path / f"arduplane{i}", sysid=i + 1,
+            aps.append(start_arduplane(tmp_path / f"arduplane{i}", sysid=i + 1, speedup=SPEEDUP,
                                        serials=[f"udpclient:127.0.0.1:{watch_ports[i + 1]}"]))
         assert sorted(a.sysid for a in aps) == [1, 2, 3] and len({a.instance for a in aps}) == 3
         origin = aps[0].home
