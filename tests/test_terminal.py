@@ -46,3 +46,25 @@ def test_warnings_panel_shows_the_count_and_the_first_few() -> None:
     assert "vehicle 1: dropped" in text and "vehicle 3: dropped" in text and "vehicle 4: dropped" not in text
     assert "... and 4 more (in the log)" in text
     assert text.rstrip().endswith("simulated 1:00 / 2:00")
+
+
+def test_long_notes_wrap_in_their_own_columns_and_the_headers_never_do() -> None:
+    """A stale position, an operator's aircraft and a failed upload (long cells) on a 118-column terminal: the notes
+    wrap inside their columns; every header and the short columns stay on one line (a CI run on a loaded machine had
+    "to circle (m)" broken over two lines by such notes)."""
+    from dataclasses import replace
+
+    long_row = replace(_row(2, SHARED_GROUP, (365.0, -39.0, 100.0), -29.0), position_note="position stale for 3.4 s",
+                       control="operator", last_upload="upload failed: no MISSION_ACK after 5 tries",
+                       camera="gimbal v2 p-16 y357 at p-16 y359")
+    console = Console(width=118, record=True, color_system=None)
+    console.print(status_table([_row(1, SHARED_GROUP, (0, 0, 100), 0), long_row], tracks=3, plans=1))
+    text = console.export_text()
+    header = next(ln for ln in text.splitlines() if "sys" in ln and "┃" in ln)
+    for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload", "camera"):
+        assert col in header, (col, text)
+    assert max(len(ln.rstrip()) for ln in text.splitlines()) <= 118 and text.count("┓") == 1
+    row2 = [ln for ln in text.splitlines() if ln.startswith("│   2 ")]
+    assert len(row2) == 1 and "365, -39, 100" in row2[0] and "shared" in row2[0] and "-29" in row2[0], text
+    cells = " ".join(" ".join(ln.split("│")[5].split()) for ln in text.splitlines() if ln.count("│") > 5)
+    assert "(not planned for: position stale for 3.4 s) operator" in cells, text  # the state column, wrapped

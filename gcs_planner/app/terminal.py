@@ -123,7 +123,9 @@ def status_table(
     busy = f", {planning}" if planning else ""
     table = Table(title=f"{title}: {len(rows)} vehicle(s), {tracks} tracks, {plans} plan(s){busy}", title_justify="left")
     for col in ("sys", "link", "autopilot", "mode", "state", "E, N, alt (m)", "group", "to circle (m)", "last upload", "camera"):
-        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group", "camera") else "right")
+        free = col in ("state", "last upload", "camera")  # the long notes wrap; the short columns and headers never do
+        table.add_column(col, justify="left" if col in ("mode", "state", "last upload", "autopilot", "group", "camera") else "right",
+                         no_wrap=not free, min_width=8 if free else len(col))
     for r in rows:
         state = "LOST" if r.lost else ("armed" if r.armed else "disarmed")
         if not r.planned:
