@@ -234,7 +234,11 @@ def test_full_loss_fails_cleanly_and_a_cut_mid_upload_leaves_a_partial_mission_a
         r = upload_verified(b.link, eight, target_system=1, clock=b.clock, policy=short, attempts=2)
         assert not r.ok and r.attempts == 2
         assert r.reason == "mission upload to sysid 1 failed after 2 attempt(s): upload timeout, download timeout"
-        assert all(u.resends == 3 for u in r.uploads)
+        # adaptive (the default): each attempt resends on its RTO and gives up after the patience of silence, 2 s
+        # of the simulator's clock; how many resends fit in it depends on the RTO and on how late a loaded machine
+        # polls (at x10, 70 ms of wall is 0.7 s here), so between one and the patience over the RTO's floor
+        assert all(1 <= u.resends <= short.patience_s / short.min_timeout_s for u in r.uploads), r.uploads
+        assert all(u.duration_s >= short.patience_s - 1e-6 for u in r.uploads), r.uploads
         assert b.sim.autopilots[0].items == before  # nothing arrived: nothing changed
         # the link dies after the count and three items: the aircraft times the upload out
         b.loss(0.0)

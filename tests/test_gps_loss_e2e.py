@@ -122,6 +122,10 @@ def test_an_aircraft_without_gps_drops_out_of_the_plan_once_and_comes_back(caplo
     assert notes and all(n == "GPS fix lost (no GPS)" for t, n in notes if t_off + 6.0 < t < t_on), set(notes)
     back = [msg for level, msg in messages if level == "INFO" and msg.startswith("sys 2: fresh positions")]
     assert back == ["sys 2: fresh positions with a 3-D fix again: planned for again"], back
+    # the fix coming back triggers one plan that includes sys 2, and every plan after it does; plans for other
+    # reasons may finish first (one begun before the GPS was switched on finishes after it on a loaded machine)
     after = [(t, reason, v) for t, reason, v in plans if t > t_on]
-    assert after and after[0][1] == "sys 2 position back" and after[0][2] == (1, 2, 3), after
+    k = next((i for i, (_, reason, _) in enumerate(after) if reason == "sys 2 position back"), None)
+    assert k is not None and all(v == (1, 2, 3) for _, _, v in after[k:]), after
+    assert [reason for _, reason, _ in after].count("sys 2 position back") == 1, after
     assert not daemon.fleet.vehicles[2].lost and daemon.fleet.vehicles[2].position.usable
