@@ -123,7 +123,7 @@ def test_an_aircraft_without_gps_drops_out_of_the_plan_once_and_comes_back(caplo
     back = [msg for level, msg in messages if level == "INFO" and msg.startswith("sys 2: fresh positions")]
     assert back == ["sys 2: fresh positions with a 3-D fix again: planned for again"], back
     # the fix coming back triggers one plan that includes sys 2, and every plan after it does; plans for other
-    # reasons may finish first (one begun before the GPS was switched on finishes after it on a loaded machine)
+    # reasons, begun before the daemon saw the fix again, may finish first (as on a machine loaded by four workers)
     after = [(t, reason, v) for t, reason, v in plans if t > t_on]
     k = next((i for i, (_, reason, _) in enumerate(after) if reason == "sys 2 position back"), None)
     assert k is not None and all(v == (1, 2, 3) for _, _, v in after[k:]), after
